@@ -1,0 +1,219 @@
+"""The simulated vehicle's flight controller: cascaded position → velocity → attitude → rate loops
+with a thrust mixer for Quad-X, written as lean scalar Python because it runs at ≥ 250 Hz inside
+campaigns that must go at ≥ 50× real time.
+
+The controller knows only the nominal mass; payload changes are taken up by the vertical-velocity
+integrator, as on a real autopilot. It reads true state (no estimator is simulated).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_sim.rotors import Rotors
+
+GRAVITY_MSS = 9.80665
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and limits (SI; rates in rad/s)."""
+
+    nominal_mass_kg: float = 1.4
+    inertia_kgm2: tuple[float, float, float] = (0.019, 0.019, 0.0252)
+    pos_p: float = 1.0
+    vel_xy_p: float = 2.2
+    vel_xy_i: float = 0.6
+    vel_z_p: float = 4.0
+    vel_z_i: float = 2.0
+    max_speed_xy_ms: float = 6.0
+    max_speed_z_ms: float = 3.0
+    max_tilt_rad: float = math.radians(40.0)
+    att_p: float = 6.0
+    yaw_p: float = 3.0
+    max_rate_rp_rads: float = math.radians(250.0)
+    max_rate_yaw_rads: float = math.radians(220.0)
+    rate_p: tuple[float, float, float] = (14.0, 14.0, 8.0)
+    rate_i: tuple[float, float, float] = (6.0, 6.0, 3.0)
+    rate_d: tuple[float, float, float] = (0.02, 0.02, 0.0)  # s
+    rate_i_limit: float = 2.0  # rad/s-equivalent cap on the rate integrators
+    idle_throttle: float = 0.08
+
+
+@dataclass
+class Setpoint:
+    """What the mission asks for now (NED, metres, m/s, radians)."""
+
+    pos_ned_m: tuple[float, float, float] | None
+    vel_ned_ms: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float | None = 0.0
+    yaw_rate_rads: float = 0.0
+    max_tilt_rad: float | None = None
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Mixer:
+    """Quad-X mixer: collective thrust and body torques to four motor thrusts, yaw given up first."""
+
+    def __init__(self, rotors: Rotors) -> None:
+        g = rotors.geometry
+        k_yaw = rotors.cp0 * rotors._kq_w2 / (rotors.ct0 * rotors._kt_w2)  # yaw N·m per N of thrust
+        a = np.array(
+            [
+                [1.0, 1.0, 1.0, 1.0],
+                [-y for y in g.y_m],
+                list(g.x_m),
+                [d * k_yaw for d in g.yaw_dir],
+            ]
+        )
+        inv = np.linalg.inv(a)
+        self._inv = [[float(v) for v in row] for row in inv]
+        self.max_thrust_n = rotors.max_thrust_n()
+
+    def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
+        """Per-motor thrusts within [0, max]; roll/pitch keep priority over yaw and collective."""
+        inv = self._inv
+        tmax = self.max_thrust_n
+        base = [r[0] * thrust_n + r[1] * tx + r[2] * ty for r in inv]
+        lo, hi = min(base), max(base)
+        if hi - lo > tmax:  # attitude demand alone exceeds the range: shrink it
+            mean = 0.25 * sum(base)
+            k = tmax / (hi - lo)
+            base = [mean + k * (b - mean) for b in base]
+            lo, hi = min(base), max(base)
+        if lo < 0.0:
+            base = [b - lo for b in base]
+        elif hi > tmax:
+            base = [b - (hi - tmax) for b in base]
+        yaw = [r[3] * tz for r in inv]
+        s = 1.0
+        for b, y in zip(base, yaw, strict=True):
+            if y > 0.0 and b + y > tmax:
+                s = min(s, (tmax - b) / y)
+            elif y < 0.0 and b + y < 0.0:
+                s = min(s, -b / y)
+        s = max(s, 0.0)
+        out = []
+        for b, y in zip(base, yaw, strict=True):
+            t = b + s * y
+            out.append(0.0 if t < 0.0 else (tmax if t > tmax else t))
+        return out
+
+
+class FlightController:
+    """Cascaded controller; ``update`` returns the four ESC commands (0..1)."""
+
+    def __init__(self, rotors: Rotors, config: ControllerConfig | None = None) -> None:
+        self.cfg = config or ControllerConfig()
+        self.rotors = rotors
+        self.mixer = Mixer(rotors)
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrators (at arming and takeoff)."""
+        self._vel_i = [0.0, 0.0, 0.0]
+        self._rate_i = [0.0, 0.0, 0.0]
+        self._prev_rate = [0.0, 0.0, 0.0]
+        self.attitude_sp = (0.0, 0.0, 0.0)
+        self.thrust_sp_n = 0.0
+
+    def idle(self) -> list[float]:
+        """Armed on the ground: motors at idle."""
+        c = self.cfg.idle_throttle
+        return [c, c, c, c]
+
+    def update(
+        self,
+        dt: float,
+        sp: Setpoint,
+        pos_ned_m: tuple[float, float, float],
+        vel_ned_ms: tuple[float, float, float],
+        euler_rad: tuple[float, float, float],
+        rate_body_rads: tuple[float, float, float],
+        integrate: bool = True,
+    ) -> list[float]:
+        """One control step from the true state; ``integrate`` False freezes the integrators."""
+        c = self.cfg
+        phi, theta, psi = euler_rad
+        # position -> velocity
+        vx, vy, vz = sp.vel_ned_ms
+        if sp.pos_ned_m is not None:
+            vx += c.pos_p * (sp.pos_ned_m[0] - pos_ned_m[0])
+            vy += c.pos_p * (sp.pos_ned_m[1] - pos_ned_m[1])
+            vz += c.pos_p * (sp.pos_ned_m[2] - pos_ned_m[2])
+        sxy = math.hypot(vx, vy)
+        if sxy > c.max_speed_xy_ms:
+            k = c.max_speed_xy_ms / sxy
+            vx, vy = vx * k, vy * k
+        vz = max(-c.max_speed_z_ms, min(c.max_speed_z_ms, vz))
+        # velocity -> acceleration (NED)
+        ex, ey, ez = vx - vel_ned_ms[0], vy - vel_ned_ms[1], vz - vel_ned_ms[2]
+        vi = self._vel_i
+        if integrate:
+            vi[0] = max(-3.0, min(3.0, vi[0] + ex * dt * c.vel_xy_i))
+            vi[1] = max(-3.0, min(3.0, vi[1] + ey * dt * c.vel_xy_i))
+            vi[2] = max(-6.0, min(6.0, vi[2] + ez * dt * c.vel_z_i))
+        ax = c.vel_xy_p * ex + vi[0]
+        ay = c.vel_xy_p * ey + vi[1]
+        az = c.vel_z_p * ez + vi[2]
+        az = max(-0.8 * GRAVITY_MSS, min(0.8 * GRAVITY_MSS, az))
+        lift = GRAVITY_MSS - az  # upward specific force wanted
+        max_tilt = sp.max_tilt_rad if sp.max_tilt_rad is not None else c.max_tilt_rad
+        axy_max = lift * math.tan(max_tilt)
+        axy = math.hypot(ax, ay)
+        if axy > axy_max:
+            k = axy_max / axy
+            ax, ay = ax * k, ay * k
+        # acceleration -> attitude, in the heading frame
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        a_fwd = cpsi * ax + spsi * ay
+        a_right = -spsi * ax + cpsi * ay
+        theta_sp = -math.atan2(a_fwd, lift)
+        phi_sp = math.atan2(a_right * math.cos(theta_sp), lift)
+        if sp.yaw_rad is None:
+            psi_sp = psi
+            yaw_rate_ff = sp.yaw_rate_rads
+        else:
+            psi_sp = sp.yaw_rad
+            yaw_rate_ff = sp.yaw_rate_rads
+        self.attitude_sp = (phi_sp, theta_sp, psi_sp)
+        tilt_cos = max(0.5, math.cos(phi) * math.cos(theta))
+        thrust = c.nominal_mass_kg * lift / tilt_cos
+        self.thrust_sp_n = thrust
+        # attitude -> body rates (Euler-rate demand mapped through the kinematics)
+        phid = c.att_p * wrap_pi(phi_sp - phi)
+        thetad = c.att_p * wrap_pi(theta_sp - theta)
+        psid = c.yaw_p * wrap_pi(psi_sp - psi) + yaw_rate_ff
+        mr = c.max_rate_yaw_rads
+        psid = max(-mr, min(mr, psid))
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        stheta, ctheta = math.sin(theta), math.cos(theta)
+        p_sp = phid - stheta * psid
+        q_sp = cphi * thetad + sphi * ctheta * psid
+        r_sp = -sphi * thetad + cphi * ctheta * psid
+        mrp = c.max_rate_rp_rads
+        p_sp = max(-mrp, min(mrp, p_sp))
+        q_sp = max(-mrp, min(mrp, q_sp))
+        r_sp = max(-mr, min(mr, r_sp))
+        # rates -> torques
+        torques = []
+        ri, prev = self._rate_i, self._prev_rate
+        for axis, (want, have) in enumerate(zip((p_sp, q_sp, r_sp), rate_body_rads, strict=True)):
+            err = want - have
+            if integrate:
+                lim = c.rate_i_limit
+                ri[axis] = max(-lim, min(lim, ri[axis] + err * dt * c.rate_i[axis]))
+            d_meas = (have - prev[axis]) / dt if dt > 0.0 else 0.0
+            prev[axis] = have
+            alpha = c.rate_p[axis] * err + ri[axis] - c.rate_d[axis] * d_meas
+            torques.append(c.inertia_kgm2[axis] * alpha)
+        thrusts = self.mixer.mix(thrust, torques[0], torques[1], torques[2])
+        ttf = self.rotors.throttle_for_thrust
+        return [ttf(t) for t in thrusts]

@@ -1,0 +1,78 @@
+"""Wind, turbulence, gusts and payload, drawn from a flight's seed.
+
+JSBSim's Dryden turbulence scales with airspeed, so it is almost nil in a calm hover; discrete
+(1 - cos) gusts and a slow random wind wander are added here so hovering flights see air too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from firmware_sim.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The air and the load of one flight."""
+
+    wind_speed_ms: float = 0.0
+    wind_from_deg: float = 0.0  # meteorological: where the wind comes from
+    turbulence_severity: int = 0  # JSBSim MIL-spec severity 0 (none) .. 7
+    gust_rate_per_min: float = 0.0
+    gust_max_ms: float = 0.0
+    mass_kg: float = 1.4
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def draw(rng: np.random.Generator, wind_ms: float | None = None) -> Environment:
+        """A random environment: wind 0–10 m/s, turbulence of random severity, gusts, mass ±30 %."""
+        speed = float(rng.uniform(0.0, 10.0)) if wind_ms is None else wind_ms
+        return Environment(
+            wind_speed_ms=round(speed, 2),
+            wind_from_deg=round(float(rng.uniform(0.0, 360.0)), 1),
+            turbulence_severity=int(rng.choice([0, 1, 2, 3, 4], p=[0.2, 0.25, 0.25, 0.2, 0.1])),
+            gust_rate_per_min=round(float(rng.uniform(0.0, 6.0)), 2),
+            gust_max_ms=round(float(rng.uniform(0.0, 3.0 + 0.3 * speed)), 2),
+            mass_kg=round(1.4 * float(rng.uniform(0.7, 1.3)), 3),
+        )
+
+    @staticmethod
+    def calm(wind_ms: float = 0.0, mass_kg: float = 1.4) -> Environment:
+        if not 0.0 <= wind_ms <= 30.0:
+            raise ConfigError(f"wind {wind_ms} m/s: expected 0..30")
+        return Environment(wind_speed_ms=wind_ms, mass_kg=mass_kg)
+
+
+class WindField:
+    """Steady wind plus gusts as a function of time (NED, m/s, the direction the air moves to)."""
+
+    def __init__(self, env: Environment, rng: np.random.Generator, duration_s: float) -> None:
+        to_rad = math.radians(env.wind_from_deg + 180.0)
+        self._steady = (env.wind_speed_ms * math.cos(to_rad), env.wind_speed_ms * math.sin(to_rad))
+        n = int(rng.poisson(env.gust_rate_per_min * duration_s / 60.0)) if env.gust_max_ms else 0
+        self._gusts = [
+            (
+                float(rng.uniform(0.0, duration_s)),  # start
+                float(rng.uniform(0.5, 3.0)),  # length
+                float(rng.uniform(0.3, 1.0)) * env.gust_max_ms,  # peak
+                float(rng.uniform(0.0, 2.0 * math.pi)),  # horizontal direction
+                float(rng.uniform(-0.2, 0.2)),  # vertical share
+            )
+            for _ in range(n)
+        ]
+
+    def at(self, t_s: float) -> tuple[float, float, float]:
+        n, e = self._steady
+        d = 0.0
+        for start, length, peak, heading, vert in self._gusts:
+            if start <= t_s < start + length:
+                g = 0.5 * peak * (1.0 - math.cos(2.0 * math.pi * (t_s - start) / length))
+                n += g * math.cos(heading)
+                e += g * math.sin(heading)
+                d += g * vert
+        return n, e, d

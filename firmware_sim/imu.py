@@ -1,0 +1,154 @@
+"""IMU model: true specific force and body rate, plus magnetometer, turned into what a MEMS IMU
+reports: per-flight bias, white noise, rotor-speed-dependent vibration, range limits and quantisation.
+
+Noise is drawn in blocks from the flight's own generator so a seed gives the same samples, and so the
+per-sample cost stays a few scalar operations (campaigns run at ≥ 50× real time).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY_MSS = 9.80665
+ACCEL_RANGE_MSS = 16.0 * GRAVITY_MSS
+GYRO_RANGE_RADS = math.radians(2000.0)
+ACCEL_LSB_MSS = 2.0 * ACCEL_RANGE_MSS / 65536.0  # 16-bit over ±16 g
+GYRO_LSB_RADS = 2.0 * GYRO_RANGE_RADS / 65536.0  # 16-bit over ±2000 °/s
+MAG_LSB_GAUSS = 1.0 / 1090.0  # HMC5883-class magnetometer at its default gain
+MAG_RANGE_GAUSS = 8.0
+# Earth's field at the bundled field (44.7 N, 93.1 W), NED, gauss: ~0.18 north, ~0.0 east, ~0.52 down
+EARTH_FIELD_NED_GAUSS = (0.180, -0.004, 0.520)
+_BLOCK = 1024
+
+
+@dataclass(frozen=True)
+class ImuSpec:
+    """Error magnitudes (1-sigma) of one IMU."""
+
+    accel_bias_mss: float = 0.08
+    gyro_bias_rads: float = math.radians(0.4)
+    mag_bias_gauss: float = 0.02
+    accel_noise_mss: float = 0.04  # white noise per sample at 200 Hz; scaled by sqrt(rate / 200)
+    gyro_noise_rads: float = math.radians(0.12)
+    mag_noise_gauss: float = 0.003
+    # vibration from propeller imbalance, per rotor, at hover speed (scales with speed squared)
+    vib_accel_mss: float = 0.6
+    vib_gyro_rads: float = math.radians(1.5)
+
+
+@dataclass(slots=True)
+class ImuSample:
+    """One IMU sample in SI, body FRD axes, stamped with vehicle time."""
+
+    time_usec: int
+    accel_mss: tuple[float, float, float]
+    gyro_rads: tuple[float, float, float]
+    mag_gauss: tuple[float, float, float]
+    temperature_degc: float
+
+
+def _quantise(value: float, lsb: float, limit: float) -> float:
+    if value > limit:
+        value = limit
+    elif value < -limit:
+        value = -limit
+    return round(value / lsb) * lsb
+
+
+def body_from_ned(euler_rad: tuple[float, float, float], v: tuple[float, float, float]):
+    """Rotate an NED vector into body axes (ZYX Euler angles)."""
+    phi, theta, psi = euler_rad
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    x, y, z = v
+    bx = ct * cp * x + ct * sp * y - st * z
+    by = (sf * st * cp - cf * sp) * x + (sf * st * sp + cf * cp) * y + sf * ct * z
+    bz = (cf * st * cp + sf * sp) * x + (cf * st * sp - sf * cp) * y + cf * ct * z
+    return bx, by, bz
+
+
+class ImuModel:
+    """One simulated IMU; ``sample`` is called at the IMU rate with the true state."""
+
+    def __init__(
+        self, rng: np.random.Generator, rate_hz: float, hover_speed_rads: float,
+        spec: ImuSpec | None = None, temperature_degc: float = 35.0,
+    ) -> None:
+        s = spec or ImuSpec()
+        self.spec = s
+        self.rate_hz = rate_hz
+        self._rng = rng
+        self.accel_bias = tuple(float(x) for x in rng.normal(0.0, s.accel_bias_mss, 3))
+        self.gyro_bias = tuple(float(x) for x in rng.normal(0.0, s.gyro_bias_rads, 3))
+        self.mag_bias = tuple(float(x) for x in rng.normal(0.0, s.mag_bias_gauss, 3))
+        scale = math.sqrt(rate_hz / 200.0)
+        self._sigma = np.array(
+            [s.accel_noise_mss * scale] * 3 + [s.gyro_noise_rads * scale] * 3
+            + [s.mag_noise_gauss] * 3
+        )
+        # each propeller's own imbalance: a direction and a size, drawn per flight
+        self.imbalance = [float(x) for x in rng.uniform(0.4, 1.6, 4)]
+        self._vib_dir = [tuple(float(x) for x in rng.normal(0.0, 1.0, 6)) for _ in range(4)]
+        self._hover_w2 = hover_speed_rads**2
+        self._phase = [float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 4)]
+        self._noise = np.empty((0, 9))
+        self._k = 0
+        self.temperature_degc = temperature_degc
+
+    def _next_noise(self) -> list[float]:
+        if self._k >= len(self._noise):
+            self._noise = (self._rng.standard_normal((_BLOCK, 9)) * self._sigma).tolist()
+            self._k = 0
+        row = self._noise[self._k]
+        self._k += 1
+        return row
+
+    def advance_rotors(self, speeds_rads: list[float], dt: float) -> None:
+        """Integrate each propeller's rotation phase (called every physics step)."""
+        ph = self._phase
+        for i in range(4):
+            ph[i] = (ph[i] + speeds_rads[i] * dt) % (2.0 * math.pi)
+
+    def sample(
+        self,
+        time_usec: int,
+        specific_force_mss: tuple[float, float, float],
+        rate_rads: tuple[float, float, float],
+        euler_rad: tuple[float, float, float],
+        speeds_rads: list[float],
+        vib_gain: list[float],
+    ) -> ImuSample:
+        """One sample. ``vib_gain`` scales each rotor's imbalance (a damaged propeller shakes)."""
+        s = self.spec
+        n = self._next_noise()
+        vib = [0.0] * 6
+        for i in range(4):
+            w = speeds_rads[i]
+            if w <= 0.0 or vib_gain[i] <= 0.0:
+                continue
+            amp = self.imbalance[i] * vib_gain[i] * w * w / self._hover_w2
+            sn = math.sin(self._phase[i])
+            d = self._vib_dir[i]
+            for j in range(6):
+                vib[j] += amp * d[j] * sn
+        ab, gb, mb = self.accel_bias, self.gyro_bias, self.mag_bias
+        va, vg = s.vib_accel_mss, s.vib_gyro_rads
+        accel = tuple(
+            _quantise(specific_force_mss[j] + ab[j] + n[j] + va * vib[j], ACCEL_LSB_MSS,
+                      ACCEL_RANGE_MSS)
+            for j in range(3)
+        )
+        gyro = tuple(
+            _quantise(rate_rads[j] + gb[j] + n[3 + j] + vg * vib[3 + j], GYRO_LSB_RADS,
+                      GYRO_RANGE_RADS)
+            for j in range(3)
+        )
+        field = body_from_ned(euler_rad, EARTH_FIELD_NED_GAUSS)
+        mag = tuple(
+            _quantise(field[j] + mb[j] + n[6 + j], MAG_LSB_GAUSS, MAG_RANGE_GAUSS) for j in range(3)
+        )
+        return ImuSample(time_usec, accel, gyro, mag, self.temperature_degc)  # type: ignore[arg-type]
