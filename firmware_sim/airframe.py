@@ -60,7 +60,7 @@ class Airframe:
     _FORCES = ("rotor_fx", "rotor_fy", "rotor_fz")
     _MOMENTS = ("rotor_mx", "rotor_my", "rotor_mz")
 
-    def __init__(self, rate_hz: float, mass_kg: float = 1.4) -> None:
+    def __init__(self, rate_hz: float, mass_kg: float = 1.4, seed: int = 0) -> None:
         import jsbsim
 
         self.rate_hz = rate_hz
@@ -107,7 +107,7 @@ class Airframe:
             "velocities/w-aero-fps",
         )
         self._get = [node(n).get_double_value for n in names]
-        self._wow = [node(f"gear/unit[{i}]/WOW").get_double_value for i in range(3)]
+        self._wow = [node(f"forces/fb{a}-gear-lbs").get_double_value for a in "xyz"]  # any contact
         self._wind = [
             node(f"atmosphere/wind-{a}-fps").set_double_value for a in ("north", "east", "down")
         ]
@@ -116,6 +116,8 @@ class Airframe:
         self._coslat0 = math.cos(self._lat0)
         self.mass_kg = mass_kg
         fdm["inertia/pointmass-weight-lbs[0]"] = (mass_kg - FIXED_MASS_KG) * KG_LBS
+        for name in ("simulation/randomseed", "atmosphere/randomseed"):  # turbulence draws
+            node(name).set_double_value(float(seed % 2**31))
 
     def initialise(self, height_m: float, yaw_rad: float, vel_ned_ms=(0.0, 0.0, 0.0)) -> None:
         """Place the vehicle at home, ``height_m`` above flat ground (0 = resting on its gear)."""
@@ -181,5 +183,5 @@ class Airframe:
             specific_force_body_mss=(g[13]() * FT_M, g[14]() * FT_M, g[15]() * FT_M),
             air_body_ms=(g[16]() * FT_M, g[17]() * FT_M, g[18]() * FT_M),
             height_agl_m=h,
-            on_ground=bool(wow[0]() or wow[1]() or wow[2]()),
+            on_ground=any(f() != 0.0 for f in wow),
         )

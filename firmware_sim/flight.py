@@ -1,0 +1,345 @@
+"""One simulated flight: JSBSim airframe, rotors, flight controller, mission, wind, two IMUs, an
+optional fault and the MAVLink streamer, stepped together at a fixed physics rate.
+
+Vehicle time (``time_usec`` since boot) is the clock of everything; the fault's truth is kept for
+the label only and never reaches the MAVLink stream.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from firmware_sim import __version__
+from firmware_sim.airframe import Airframe, TrueState
+from firmware_sim.controller import FlightController
+from firmware_sim.environment import Environment, WindField
+from firmware_sim.errors import ConfigError, SimulationError
+from firmware_sim.faults import FaultSpec
+from firmware_sim.imu import ImuModel, ImuSample, ImuSpec
+from firmware_sim.mavlink_out import Streamer, Telemetry
+from firmware_sim.missions import Mission, make_mission
+from firmware_sim.rotors import Rotors, load_bundled
+
+GRAVITY_MSS = 9.80665
+IMU_HZ_RANGE = (25.0, 1000.0)
+SETTLE_S = 3.0  # hover/tracking statistics start after this much flight
+POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset ...
+POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
+POST_PARTIAL_S = 10.0
+BATTERY_CAPACITY_AH = 5.0
+# MAVLink enums used in telemetry (common.xml)
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+MODE_STABILIZE, MODE_AUTO, MODE_LAND = 0, 3, 9  # ArduCopter's numbers, for familiarity
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Everything that defines a flight; the same config and seed give the same samples."""
+
+    mission: str = "hover"
+    duration_s: float = 30.0
+    fault: FaultSpec = field(default_factory=FaultSpec)
+    seed: int = 0
+    imu_hz: float = 200.0
+    wind_ms: float | None = None  # None: drawn from the seed with turbulence and gusts
+    environment: Environment | None = None  # overrides the drawn one entirely
+    imu_spec: ImuSpec | None = None
+    system_id: int = 1
+
+    def validate(self) -> None:
+        lo, hi = IMU_HZ_RANGE
+        if not lo <= self.imu_hz <= hi:
+            raise ConfigError(f"IMU rate {self.imu_hz:g} Hz: expected {lo:g}..{hi:g}")
+        if not 0.5 <= self.duration_s <= 3600.0:
+            raise ConfigError(f"duration {self.duration_s:g} s: expected 0.5..3600")
+        if self.wind_ms is not None and not 0.0 <= self.wind_ms <= 20.0:
+            raise ConfigError(f"wind {self.wind_ms:g} m/s: expected 0..20")
+        onset = self.fault.onset_s
+        if onset is not None and not 0.0 <= onset < self.duration_s:
+            raise ConfigError(f"fault onset {onset:g} s: must lie within the flight (0..duration)")
+        if not 1 <= self.system_id <= 255:
+            raise ConfigError("system id must be 1..255")
+
+
+def physics_rate_hz(imu_hz: float) -> float:
+    """At least 400 Hz, and an integer multiple of the IMU rate."""
+    return imu_hz * math.ceil(400.0 / imu_hz) if imu_hz < 400.0 else float(imu_hz)
+
+
+@dataclass
+class FlightStats:
+    """What the flight did, for the label and the campaign's checks."""
+
+    max_tilt_deg: float = 0.0
+    max_track_err_m: float = 0.0
+    sum_track_err_m: float = 0.0
+    n_track: int = 0
+    ground_contact_s: float | None = None  # first touch outside take-off and landing
+    landed_s: float | None = None
+    end_s: float = 0.0
+    imu_samples: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        mean = self.sum_track_err_m / self.n_track if self.n_track else 0.0
+        return {
+            "max_tilt_deg": round(self.max_tilt_deg, 3),
+            "max_track_err_m": round(self.max_track_err_m, 4),
+            "mean_track_err_m": round(mean, 4),
+            "ground_contact_s": self.ground_contact_s,
+            "landed_s": self.landed_s,
+            "duration_s": round(self.end_s, 4),
+            "imu_samples": self.imu_samples,
+        }
+
+
+SampleHook = Callable[[int, TrueState, ImuSample, ImuSample], None]
+
+
+class Flight:
+    """Build with a config, then ``run`` it into a streamer's sinks."""
+
+    def __init__(self, config: FlightConfig) -> None:
+        config.validate()
+        self.config = config
+        seeds = np.random.SeedSequence(config.seed).spawn(7)
+        rng = [np.random.default_rng(s) for s in seeds]
+        self.environment = config.environment or (
+            Environment.draw(rng[0], config.wind_ms)
+            if config.wind_ms is None or config.wind_ms > 0
+            else Environment.calm(0.0, round(1.4 * float(rng[0].uniform(0.7, 1.3)), 3))
+        )
+        self.mission: Mission = make_mission(config.mission, rng[1], config.duration_s)
+        self.fault = self._onset(config.fault, rng[2])
+        self.boot_usec = int(rng[3].integers(15_000_000, 120_000_000))
+        self.turbulence_seed = int(rng[3].integers(1, 2**31 - 1))
+        self.physics_hz = physics_rate_hz(config.imu_hz)
+        geometry, params = load_bundled()
+        self.rotors = Rotors(geometry, params)
+        self.controller = FlightController(self.rotors)
+        hover_w = self.rotors.speed_for_thrust(self.environment.mass_kg * GRAVITY_MSS / 4.0)
+        self.imus = (
+            ImuModel(rng[4], config.imu_hz, hover_w, config.imu_spec, 35.0),
+            ImuModel(rng[5], config.imu_hz, hover_w, config.imu_spec, 38.0),
+        )
+        self.wind = WindField(self.environment, rng[6], config.duration_s)
+        self.stats = FlightStats()
+
+    def _onset(self, fault: FaultSpec, rng: np.random.Generator) -> FaultSpec:
+        """Fix a random onset: airborne, at least 3 s in, in any phase of the mission."""
+        if fault.kind == "none" or fault.onset_s is not None:
+            return fault
+        times = [
+            t
+            for t in np.arange(SETTLE_S, self.config.duration_s - 1.0, 0.05)
+            if self.mission.phase(t) in ("takeoff", "mission", "land")
+            and -self.mission.reference_pos(t)[2] > 2.0
+        ]
+        if not times:
+            raise ConfigError("no airborne time in this flight to inject the fault; fly longer")
+        onset = float(times[int(rng.integers(len(times)))]) + float(rng.uniform(0.0, 0.05))
+        return FaultSpec(fault.kind, fault.motors, fault.thrust_factor, round(onset, 4))
+
+    # --- the loop ------------------------------------------------------------------------------
+    def run(
+        self,
+        streamer: Streamer,
+        link: Any | None = None,
+        realtime: bool = False,
+        on_sample: SampleHook | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> dict[str, Any]:
+        """Fly to the end; return the label (truth) of the flight."""
+        cfg = self.config
+        env = self.environment
+        hz = self.physics_hz
+        dt = 1.0 / hz
+        af = Airframe(hz, env.mass_kg, self.turbulence_seed)
+        mission = self.mission
+        sp0 = mission.setpoint(0.0)
+        af.initialise(0.0 if mission.on_ground else -mission.start_pos[2], mission.start_yaw)
+        af.set_turbulence(env.turbulence_severity, max(env.wind_speed_ms, 1.0))
+        rotors, fc, imu0, imu1 = self.rotors, self.controller, self.imus[0], self.imus[1]
+        armed = not mission.on_ground
+        if armed:
+            rotors.set_hover(env.mass_kg * GRAVITY_MSS)
+        fault = self.fault
+        onset_s = fault.onset_s if fault.kind != "none" else None
+        onset_step = math.inf if onset_s is None else math.ceil(onset_s * hz - 1e-9)
+        fault_health = fault.health()
+        stats = self.stats
+        end_s = cfg.duration_s
+        impact_s: float | None = None
+        stop_hold = 0.0
+        throttle = [0.0, 0.0, 0.0, 0.0]
+        state = af.state()
+        wall0 = time.monotonic()
+        step_usec = 1e6 / hz
+        wind_every = max(1, round(hz / 100))
+        poll_every = max(1, round(hz / 100))
+        stat_every = max(1, round(hz / 50))
+        telemetry_every = max(1, round(hz / 250))
+        k = 0
+        del sp0
+        while True:
+            t = k * dt
+            if k >= onset_step:
+                rotors.health = list(fault_health)  # enforced every step: nothing can undo it
+            phase = mission.phase(t)
+            # arming, take-off and landing logic
+            if not armed and phase in ("takeoff",):
+                armed = True
+                fc.reset()
+            if phase == "ground":
+                throttle = fc.idle() if (mission.on_ground and t > 0.5) else [0.0] * 4
+                if mission.on_ground and t > 0.5:
+                    armed = True
+            elif armed:
+                sp = mission.setpoint(t)
+                airborne = not state.on_ground
+                throttle = fc.update(
+                    dt, sp, state.pos_ned_m, state.vel_ned_ms, state.euler_rad,
+                    state.rate_body_rads, integrate=airborne or phase != "takeoff",
+                )
+                if phase == "land" and state.on_ground and abs(state.vel_ned_ms[2]) < 0.3:
+                    armed = False
+                    stats.landed_s = t
+                    throttle = [0.0] * 4
+            else:
+                throttle = [0.0] * 4
+            loads = rotors.step(throttle, dt, state.air_body_ms, state.rate_body_rads)
+            imu0.advance_rotors(rotors.speed_rads, dt)
+            imu1.advance_rotors(rotors.speed_rads, dt)
+            af.set_rotor_loads(loads)
+            if k % wind_every == 0:
+                af.set_wind_ned(self.wind.at(t))
+            af.step()
+            k += 1
+            t = k * dt
+            state = af.state()
+            if not math.isfinite(state.pos_ned_m[2] + state.rate_body_rads[0]):
+                raise SimulationError(f"JSBSim state became non-finite at t={t:.3f} s")
+            t_usec = self.boot_usec + round(k * step_usec)
+            if streamer.imu_due(t_usec):
+                vib = rotors.health
+                s0 = imu0.sample(t_usec, state.specific_force_body_mss, state.rate_body_rads,
+                                 state.euler_rad, rotors.speed_rads, _vib_gain(vib))
+                s1 = imu1.sample(t_usec, state.specific_force_body_mss, state.rate_body_rads,
+                                 state.euler_rad, rotors.speed_rads, _vib_gain(vib))
+                streamer.send_imu(t_usec, s0, s1)
+                stats.imu_samples += 1
+                if on_sample is not None:
+                    on_sample(t_usec, state, s0, s1)
+            if k % telemetry_every == 0 and streamer.telemetry_due(t_usec):
+                streamer.send_telemetry(t_usec, self._telemetry(state, phase, armed, t))
+            if k % stat_every == 0 and k < onset_step:
+                self._track(state, phase, t)
+            if link is not None and k % poll_every == 0:
+                while (msg := link.recv_msg()) is not None:
+                    streamer.handle(msg, t_usec)
+            if realtime and k % poll_every == 0:
+                lag = wall0 + t - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+            # when to stop
+            if k >= onset_step:
+                post = POST_PARTIAL_S if fault.kind == "partial" else POST_LOSS_S
+                end_s = min(end_s, (onset_s or 0.0) + post)
+                if impact_s is None and state.on_ground:
+                    impact_s = t
+                    end_s = min(end_s, t + POST_IMPACT_S)
+            if stats.landed_s is not None:
+                stop_hold += dt
+                if stop_hold >= 1.0:
+                    break
+            if t >= end_s - 1e-9 or (should_stop is not None and k % poll_every == 0
+                                     and should_stop()):
+                break
+        stats.end_s = t
+        return self.label(impact_s)
+
+    def _track(self, state: TrueState, phase: str, t: float) -> None:
+        """Tilt and tracking statistics of normal flight (before any fault)."""
+        stats = self.stats
+        phi, theta, _ = state.euler_rad
+        if phase == "ground":
+            return
+        if state.on_ground and phase == "mission" and stats.ground_contact_s is None:
+            stats.ground_contact_s = round(t, 4)
+        if t < SETTLE_S or phase != "mission":
+            return
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))))
+        stats.max_tilt_deg = max(stats.max_tilt_deg, tilt)
+        ref = self.mission.reference_pos(t)
+        err = math.dist(ref, state.pos_ned_m)
+        stats.max_track_err_m = max(stats.max_track_err_m, err)
+        stats.sum_track_err_m += err
+        stats.n_track += 1
+
+    def _telemetry(self, state: TrueState, phase: str, armed: bool, t: float) -> Telemetry:
+        current = sum(self.rotors.current_a) + 0.5
+        used = min(1.0, (current * t / 3600.0) / BATTERY_CAPACITY_AH + 0.05)
+        landed = {
+            "ground": LANDED_ON_GROUND, "landed": LANDED_ON_GROUND, "takeoff": LANDED_TAKEOFF,
+            "land": LANDED_LANDING,
+        }.get(phase, LANDED_IN_AIR)
+        if phase == "land" and not armed:
+            landed = LANDED_ON_GROUND
+        mode = {"ground": MODE_STABILIZE, "land": MODE_LAND}.get(phase, MODE_AUTO)
+        return Telemetry(
+            armed=armed, mode=mode, landed_state=landed, pos_ned_m=state.pos_ned_m,
+            vel_ned_ms=state.vel_ned_ms, euler_rad=state.euler_rad,
+            rate_body_rads=state.rate_body_rads,
+            battery_v=16.6 - 0.012 * current - 2.0 * used, battery_a=current,
+            battery_pct=100.0 * (1.0 - used),
+        )
+
+    def label(self, impact_s: float | None = None) -> dict[str, Any]:
+        """The flight's truth: fault, onset in vehicle time, mission, environment, seed, versions."""
+        f = self.fault
+        onset_usec = (
+            None if f.kind == "none" or f.onset_s is None
+            else self.boot_usec + round(math.ceil(f.onset_s * self.physics_hz - 1e-9)
+                                        * 1e6 / self.physics_hz)
+        )
+        return {
+            "format": "fdid-flight-label/1",
+            "fault": {
+                "kind": f.kind,
+                "motors": list(f.motors),
+                "thrust_factor": f.thrust_factor if f.kind == "partial" else (
+                    0.0 if f.kind == "prop_loss" else 1.0),
+                "onset_s": f.onset_s,
+                "onset_time_usec": onset_usec,
+                "label": f.label,
+            },
+            "mission": self.mission.name,
+            "duration_s": self.config.duration_s,
+            "environment": self.environment.as_dict(),
+            "wind_ms": self.environment.wind_speed_ms,
+            "mass_kg": self.environment.mass_kg,
+            "seed": self.config.seed,
+            "imu_hz": self.config.imu_hz,
+            "physics_hz": self.physics_hz,
+            "boot_time_usec": self.boot_usec,
+            "system_id": self.config.system_id,
+            "impact_s": None if impact_s is None else round(impact_s, 4),
+            "stats": self.stats.as_dict(),
+            "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
+        }
+
+
+def _vib_gain(health: list[float]) -> list[float]:
+    """A damaged propeller shakes more; a lost one not at all."""
+    return [0.0 if h <= 0.0 else (1.0 if h >= 1.0 else 1.0 + 6.0 * (1.0 - h)) for h in health]
+
+
+def _jsbsim_version() -> str:
+    import jsbsim
+
+    return str(jsbsim.__version__)
