@@ -84,7 +84,9 @@ class Airframe:
             return pm.get_node(name)
 
         self._force_nodes = [node(f"external_reactions/{n}/magnitude") for n in self._FORCES]
-        self._moment_nodes = [node(f"external_reactions/{n}/magnitude-lbsft") for n in self._MOMENTS]
+        self._moment_nodes = [
+            node(f"external_reactions/{n}/magnitude-lbsft") for n in self._MOMENTS
+        ]
         names = (
             "simulation/sim-time-sec",
             "position/lat-geod-rad",

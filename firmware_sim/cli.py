@@ -43,38 +43,80 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     fly = sub.add_parser(
-        "fly", help="fly one flight, streaming MAVLink 2 and/or recording a .tlog",
+        "fly",
+        help="fly one flight, streaming MAVLink 2 and/or recording a .tlog",
         description="Fly one simulated flight. The vehicle never announces a fault; the truth goes "
         "only to the JSON label written beside a --record file.",
     )
     fault = fly.add_mutually_exclusive_group()
     fault.add_argument("--fault", metavar="MOTORS", help="propeller loss of these motors, e.g. 1+3")
-    fault.add_argument("--partial", metavar="MOTOR:FACTOR",
-                       help="partial loss: the motor keeps FACTOR of its thrust, e.g. 2:0.5")
-    fly.add_argument("--at", type=float, metavar="SECONDS",
-                     help="fault onset in flight time (default: random, airborne, after 3 s)")
-    fly.add_argument("--mission", default="hover", choices=sorted(MISSIONS), metavar="NAME",
-                     help=f"one of {', '.join(MISSIONS)} (default hover)")
-    fly.add_argument("--wind", type=float, default=0.0, metavar="M/S",
-                     help="steady wind speed; turbulence is moderate when wind is given (default 0)")
-    fly.add_argument("--turbulence", type=int, choices=range(0, 8), metavar="0-7",
-                     help="JSBSim MIL-spec turbulence severity (default 0 calm, 3 in wind)")
-    fly.add_argument("--mass", type=_positive(float), metavar="KG",
-                     help="take-off mass, 0.98..1.82 kg (default 1.4)")
+    fault.add_argument(
+        "--partial",
+        metavar="MOTOR:FACTOR",
+        help="partial loss: the motor keeps FACTOR of its thrust, e.g. 2:0.5",
+    )
+    fly.add_argument(
+        "--at",
+        type=float,
+        metavar="SECONDS",
+        help="fault onset in flight time (default: random, airborne, after 3 s)",
+    )
+    fly.add_argument(
+        "--mission",
+        default="hover",
+        choices=sorted(MISSIONS),
+        metavar="NAME",
+        help=f"one of {', '.join(MISSIONS)} (default hover)",
+    )
+    fly.add_argument(
+        "--wind",
+        type=float,
+        default=0.0,
+        metavar="M/S",
+        help="steady wind speed; turbulence is moderate when wind is given (default 0)",
+    )
+    fly.add_argument(
+        "--turbulence",
+        type=int,
+        choices=range(0, 8),
+        metavar="0-7",
+        help="JSBSim MIL-spec turbulence severity (default 0 calm, 3 in wind)",
+    )
+    fly.add_argument(
+        "--mass",
+        type=_positive(float),
+        metavar="KG",
+        help="take-off mass, 0.98..1.82 kg (default 1.4)",
+    )
     fly.add_argument("--seed", type=int, default=0, help="seed of everything random (default 0)")
-    fly.add_argument("--imu-hz", type=_positive(float), default=200.0, metavar="N",
-                     help="IMU sample and stream rate, 25..1000 (default 200)")
-    fly.add_argument("--duration", type=_positive(float), default=30.0, metavar="S",
-                     help="flight length in seconds (default 30; a propeller loss ends it sooner)")
-    fly.add_argument("--connect", metavar="URL",
-                     help="pymavlink connection: udpout:HOST:PORT, udpin:, tcp:, tcpin:, serial")
+    fly.add_argument(
+        "--imu-hz",
+        type=_positive(float),
+        default=200.0,
+        metavar="N",
+        help="IMU sample and stream rate, 25..1000 (default 200)",
+    )
+    fly.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=30.0,
+        metavar="S",
+        help="flight length in seconds (default 30; a propeller loss ends it sooner)",
+    )
+    fly.add_argument(
+        "--connect",
+        metavar="URL",
+        help="pymavlink connection: udpout:HOST:PORT, udpin:, tcp:, tcpin:, serial",
+    )
     fly.add_argument("--realtime", action="store_true", help="pace to the wall clock")
-    fly.add_argument("--record", type=Path, metavar="FILE.tlog",
-                     help="record a .tlog and its label FILE.json")
+    fly.add_argument(
+        "--record", type=Path, metavar="FILE.tlog", help="record a .tlog and its label FILE.json"
+    )
     fly.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
 
     camp = sub.add_parser(
-        "campaign", help="record a set of flights for training and evaluation",
+        "campaign",
+        help="record a set of flights for training and evaluation",
         description="Record N flights, balanced over no fault, the 15 propeller losses and partial "
         "losses, across missions, wind and mass. Resumable: finished flights are kept.",
     )
@@ -83,10 +125,18 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--seed", type=int, required=True, metavar="N")
     camp.add_argument("--workers", type=_positive(int), metavar="N", help="default: all cores")
     camp.add_argument("--imu-hz", type=_positive(float), default=200.0, metavar="N")
-    camp.add_argument("--duration", type=_positive(float), default=40.0, metavar="S",
-                      help="length of each flight (default 40)")
-    camp.add_argument("--kinds", default="none,prop_loss,partial",
-                      help="fault kinds to include, comma-separated (default all)")
+    camp.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=40.0,
+        metavar="S",
+        help="length of each flight (default 40)",
+    )
+    camp.add_argument(
+        "--kinds",
+        default="none,prop_loss,partial",
+        help="fault kinds to include, comma-separated (default all)",
+    )
 
     demo = sub.add_parser("demo", help="fly a propeller loss over UDP and show what a GCS sees")
     demo.add_argument("--seed", type=int, help="default: random")
@@ -119,12 +169,19 @@ def _fly(args: argparse.Namespace) -> int:
     rng = np.random.default_rng([args.seed, 1])
     turbulence = args.turbulence if args.turbulence is not None else (3 if args.wind > 0 else 0)
     env = Environment(
-        wind_speed_ms=args.wind, wind_from_deg=round(float(rng.uniform(0, 360)), 1),
-        turbulence_severity=turbulence, mass_kg=mass,
+        wind_speed_ms=args.wind,
+        wind_from_deg=round(float(rng.uniform(0, 360)), 1),
+        turbulence_severity=turbulence,
+        mass_kg=mass,
     )
     config = FlightConfig(
-        mission=args.mission, duration_s=args.duration, fault=fault, seed=args.seed,
-        imu_hz=args.imu_hz, environment=env, system_id=args.system_id,
+        mission=args.mission,
+        duration_s=args.duration,
+        fault=fault,
+        seed=args.seed,
+        imu_hz=args.imu_hz,
+        environment=env,
+        system_id=args.system_id,
     )
     flight = Flight(config)
     streamer = Streamer(config.imu_hz, flight.physics_hz, system_id=args.system_id)
@@ -146,8 +203,12 @@ def _fly(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        label = flight.run(streamer, link=link.conn if link else None, realtime=args.realtime,
-                           should_stop=lambda: stop["flag"])
+        label = flight.run(
+            streamer,
+            link=link.conn if link else None,
+            realtime=args.realtime,
+            should_stop=lambda: stop["flag"],
+        )
     finally:
         if writer:
             writer.close()
@@ -172,8 +233,13 @@ def _campaign(args: argparse.Namespace) -> int:
     from firmware_sim.campaign import CampaignSpec, run_campaign
 
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    spec = CampaignSpec(flights=args.flights, seed=args.seed, imu_hz=args.imu_hz,
-                        duration_s=args.duration, kinds=kinds)
+    spec = CampaignSpec(
+        flights=args.flights,
+        seed=args.seed,
+        imu_hz=args.imu_hz,
+        duration_s=args.duration,
+        kinds=kinds,
+    )
     summary = run_campaign(spec, args.out, workers=args.workers)
     print(summary)
     return 0
@@ -187,8 +253,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     handlers = {"fly": _fly, "campaign": _campaign, "demo": _demo}
     try:
         return handlers[args.command](args)

@@ -123,6 +123,9 @@ class FlightController:
         self._prev_rate = [0.0, 0.0, 0.0]
         self.attitude_sp = (0.0, 0.0, 0.0)
         self.thrust_sp_n = 0.0
+        self._lift = GRAVITY_MSS
+        self._yaw_hold = False
+        self._yaw_rate_ff = 0.0
 
     def idle(self) -> list[float]:
         """Armed on the ground: motors at idle."""
@@ -132,14 +135,25 @@ class FlightController:
     def update(
         self,
         dt: float,
-        sp: Setpoint,
+        sp: Setpoint | None,
         pos_ned_m: tuple[float, float, float],
         vel_ned_ms: tuple[float, float, float],
         euler_rad: tuple[float, float, float],
         rate_body_rads: tuple[float, float, float],
         integrate: bool = True,
+        outer_dt: float | None = None,
     ) -> list[float]:
-        """One control step from the true state; ``integrate`` False freezes the integrators."""
+        """One control step from the true state; returns the ESC commands.
+
+        The position and velocity loops run only when ``sp`` is given (every ``outer_dt``, like an
+        autopilot's slower navigation loop); attitude, rate and mixer run every call.
+        ``integrate`` False freezes the integrators (on the ground).
+        """
+        if sp is not None:
+            self._outer(outer_dt or dt, sp, pos_ned_m, vel_ned_ms, euler_rad, integrate)
+        return self._inner(dt, euler_rad, rate_body_rads, integrate)
+
+    def _outer(self, dt, sp, pos_ned_m, vel_ned_ms, euler_rad, integrate) -> None:
         c = self.cfg
         phi, theta, psi = euler_rad
         # position -> velocity
@@ -152,18 +166,17 @@ class FlightController:
         if sxy > c.max_speed_xy_ms:
             k = c.max_speed_xy_ms / sxy
             vx, vy = vx * k, vy * k
-        vz = max(-c.max_speed_z_ms, min(c.max_speed_z_ms, vz))
+        vz = _clip(vz, c.max_speed_z_ms)
         # velocity -> acceleration (NED)
         ex, ey, ez = vx - vel_ned_ms[0], vy - vel_ned_ms[1], vz - vel_ned_ms[2]
         vi = self._vel_i
         if integrate:
-            vi[0] = max(-3.0, min(3.0, vi[0] + ex * dt * c.vel_xy_i))
-            vi[1] = max(-3.0, min(3.0, vi[1] + ey * dt * c.vel_xy_i))
-            vi[2] = max(-6.0, min(6.0, vi[2] + ez * dt * c.vel_z_i))
+            vi[0] = _clip(vi[0] + ex * dt * c.vel_xy_i, 3.0)
+            vi[1] = _clip(vi[1] + ey * dt * c.vel_xy_i, 3.0)
+            vi[2] = _clip(vi[2] + ez * dt * c.vel_z_i, 6.0)
         ax = c.vel_xy_p * ex + vi[0]
         ay = c.vel_xy_p * ey + vi[1]
-        az = c.vel_z_p * ez + vi[2]
-        az = max(-0.8 * GRAVITY_MSS, min(0.8 * GRAVITY_MSS, az))
+        az = _clip(c.vel_z_p * ez + vi[2], 0.8 * GRAVITY_MSS)
         lift = GRAVITY_MSS - az  # upward specific force wanted
         max_tilt = sp.max_tilt_rad if sp.max_tilt_rad is not None else c.max_tilt_rad
         axy_max = lift * math.tan(max_tilt)
@@ -177,43 +190,55 @@ class FlightController:
         a_right = -spsi * ax + cpsi * ay
         theta_sp = -math.atan2(a_fwd, lift)
         phi_sp = math.atan2(a_right * math.cos(theta_sp), lift)
-        if sp.yaw_rad is None:
-            psi_sp = psi
-            yaw_rate_ff = sp.yaw_rate_rads
-        else:
-            psi_sp = sp.yaw_rad
-            yaw_rate_ff = sp.yaw_rate_rads
+        psi_sp = psi if sp.yaw_rad is None else sp.yaw_rad
         self.attitude_sp = (phi_sp, theta_sp, psi_sp)
-        tilt_cos = max(0.5, math.cos(phi) * math.cos(theta))
-        thrust = c.nominal_mass_kg * lift / tilt_cos
+        self._yaw_hold = sp.yaw_rad is not None
+        self._yaw_rate_ff = sp.yaw_rate_rads
+        self._lift = lift
+
+    def _inner(self, dt, euler_rad, rate_body_rads, integrate) -> list[float]:
+        c = self.cfg
+        phi, theta, psi = euler_rad
+        phi_sp, theta_sp, psi_sp = self.attitude_sp
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        ctheta, stheta = math.cos(theta), math.sin(theta)
+        tilt_cos = cphi * ctheta
+        if tilt_cos < 0.5:
+            tilt_cos = 0.5
+        thrust = c.nominal_mass_kg * self._lift / tilt_cos
         self.thrust_sp_n = thrust
         # attitude -> body rates (Euler-rate demand mapped through the kinematics)
         phid = c.att_p * wrap_pi(phi_sp - phi)
         thetad = c.att_p * wrap_pi(theta_sp - theta)
-        psid = c.yaw_p * wrap_pi(psi_sp - psi) + yaw_rate_ff
+        psid = self._yaw_rate_ff
+        if self._yaw_hold:
+            psid += c.yaw_p * wrap_pi(psi_sp - psi)
         mr = c.max_rate_yaw_rads
-        psid = max(-mr, min(mr, psid))
-        sphi, cphi = math.sin(phi), math.cos(phi)
-        stheta, ctheta = math.sin(theta), math.cos(theta)
-        p_sp = phid - stheta * psid
-        q_sp = cphi * thetad + sphi * ctheta * psid
-        r_sp = -sphi * thetad + cphi * ctheta * psid
         mrp = c.max_rate_rp_rads
-        p_sp = max(-mrp, min(mrp, p_sp))
-        q_sp = max(-mrp, min(mrp, q_sp))
-        r_sp = max(-mr, min(mr, r_sp))
-        # rates -> torques
-        torques = []
+        psid = _clip(psid, mr)
+        p_sp = _clip(phid - stheta * psid, mrp)
+        q_sp = _clip(cphi * thetad + sphi * ctheta * psid, mrp)
+        r_sp = _clip(-sphi * thetad + cphi * ctheta * psid, mr)
+        # rates -> torques (PID, derivative on the measurement)
         ri, prev = self._rate_i, self._prev_rate
-        for axis, (want, have) in enumerate(zip((p_sp, q_sp, r_sp), rate_body_rads, strict=True)):
-            err = want - have
-            if integrate:
-                lim = c.rate_i_limit
-                ri[axis] = max(-lim, min(lim, ri[axis] + err * dt * c.rate_i[axis]))
-            d_meas = (have - prev[axis]) / dt if dt > 0.0 else 0.0
-            prev[axis] = have
-            alpha = c.rate_p[axis] * err + ri[axis] - c.rate_d[axis] * d_meas
-            torques.append(c.inertia_kgm2[axis] * alpha)
-        thrusts = self.mixer.mix(thrust, torques[0], torques[1], torques[2])
+        kp, ki, kd, inertia = c.rate_p, c.rate_i, c.rate_d, c.inertia_kgm2
+        lim = c.rate_i_limit
+        p, q, r = rate_body_rads
+        ep, eq, er = p_sp - p, q_sp - q, r_sp - r
+        if integrate:
+            ri[0] = _clip(ri[0] + ep * dt * ki[0], lim)
+            ri[1] = _clip(ri[1] + eq * dt * ki[1], lim)
+            ri[2] = _clip(ri[2] + er * dt * ki[2], lim)
+        inv_dt = 1.0 / dt
+        tx = inertia[0] * (kp[0] * ep + ri[0] - kd[0] * (p - prev[0]) * inv_dt)
+        ty = inertia[1] * (kp[1] * eq + ri[1] - kd[1] * (q - prev[1]) * inv_dt)
+        tz = inertia[2] * (kp[2] * er + ri[2] - kd[2] * (r - prev[2]) * inv_dt)
+        self._prev_rate = [p, q, r]
+        thrusts = self.mixer.mix(thrust, tx, ty, tz)
         ttf = self.rotors.throttle_for_thrust
-        return [ttf(t) for t in thrusts]
+        return [ttf(thrusts[0]), ttf(thrusts[1]), ttf(thrusts[2]), ttf(thrusts[3])]
+
+
+def _clip(value: float, limit: float) -> float:
+    """Clip to [-limit, limit]."""
+    return limit if value > limit else (-limit if value < -limit else value)

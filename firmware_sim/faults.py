@@ -47,7 +47,9 @@ def parse_motor_set(text: str) -> tuple[int, ...]:
     try:
         motors = [int(p) for p in parts]
     except ValueError:
-        raise ConfigError(f"motor set {text!r}: expected motors 1..4 joined by '+', e.g. 1+3") from None
+        raise ConfigError(
+            f"motor set {text!r}: expected motors 1..4 joined by '+', e.g. 1+3"
+        ) from None
     if not motors or any(m not in MOTOR_NAMES for m in motors):
         raise ConfigError(f"motor set {text!r}: motors are numbered 1..4 (Quad-X)")
     if len(set(motors)) != len(motors):
@@ -71,7 +73,9 @@ def parse_partial(text: str, onset_s: float | None = None) -> FaultSpec:
     try:
         factor = float(factor_text)
     except ValueError:
-        raise ConfigError(f"partial loss {text!r}: factor {factor_text!r} is not a number") from None
+        raise ConfigError(
+            f"partial loss {text!r}: factor {factor_text!r} is not a number"
+        ) from None
     if not 0.0 < factor < 1.0:
         raise ConfigError(f"partial loss {text!r}: the thrust factor must be between 0 and 1")
     return FaultSpec("partial", motors, factor, onset_s)

@@ -21,7 +21,7 @@ from firmware_sim.controller import FlightController
 from firmware_sim.environment import Environment, WindField
 from firmware_sim.errors import ConfigError, SimulationError
 from firmware_sim.faults import FaultSpec
-from firmware_sim.imu import ImuModel, ImuSample, ImuSpec
+from firmware_sim.imu import EARTH_FIELD_NED_GAUSS, ImuModel, ImuSample, ImuSpec, body_from_ned
 from firmware_sim.mavlink_out import Streamer, Telemetry
 from firmware_sim.missions import Mission, make_mission
 from firmware_sim.rotors import Rotors, load_bundled
@@ -33,6 +33,7 @@ POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset .
 POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
 POST_PARTIAL_S = 10.0
 BATTERY_CAPACITY_AH = 5.0
+OUTER_LOOP_HZ = 100.0  # position/velocity loops; attitude, rate and mixer run every physics step
 # MAVLink enums used in telemetry (common.xml)
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 MODE_STABILIZE, MODE_AUTO, MODE_LAND = 0, 3, 9  # ArduCopter's numbers, for familiarity
@@ -184,6 +185,7 @@ class Flight:
         poll_every = max(1, round(hz / 100))
         stat_every = max(1, round(hz / 50))
         telemetry_every = max(1, round(hz / 250))
+        outer_every = max(1, round(hz / OUTER_LOOP_HZ))
         k = 0
         del sp0
         while True:
@@ -200,11 +202,17 @@ class Flight:
                 if mission.on_ground and t > 0.5:
                     armed = True
             elif armed:
-                sp = mission.setpoint(t)
+                sp = mission.setpoint(t) if k % outer_every == 0 else None
                 airborne = not state.on_ground
                 throttle = fc.update(
-                    dt, sp, state.pos_ned_m, state.vel_ned_ms, state.euler_rad,
-                    state.rate_body_rads, integrate=airborne or phase != "takeoff",
+                    dt,
+                    sp,
+                    state.pos_ned_m,
+                    state.vel_ned_ms,
+                    state.euler_rad,
+                    state.rate_body_rads,
+                    integrate=airborne or phase != "takeoff",
+                    outer_dt=outer_every * dt,
                 )
                 if phase == "land" and state.on_ground and abs(state.vel_ned_ms[2]) < 0.3:
                     armed = False
@@ -213,8 +221,6 @@ class Flight:
             else:
                 throttle = [0.0] * 4
             loads = rotors.step(throttle, dt, state.air_body_ms, state.rate_body_rads)
-            imu0.advance_rotors(rotors.speed_rads, dt)
-            imu1.advance_rotors(rotors.speed_rads, dt)
             af.set_rotor_loads(loads)
             if k % wind_every == 0:
                 af.set_wind_ned(self.wind.at(t))
@@ -226,11 +232,16 @@ class Flight:
                 raise SimulationError(f"JSBSim state became non-finite at t={t:.3f} s")
             t_usec = self.boot_usec + round(k * step_usec)
             if streamer.imu_due(t_usec):
-                vib = rotors.health
-                s0 = imu0.sample(t_usec, state.specific_force_body_mss, state.rate_body_rads,
-                                 state.euler_rad, rotors.speed_rads, _vib_gain(vib))
-                s1 = imu1.sample(t_usec, state.specific_force_body_mss, state.rate_body_rads,
-                                 state.euler_rad, rotors.speed_rads, _vib_gain(vib))
+                vib = _vib_gain(rotors.health)
+                field = body_from_ned(state.euler_rad, EARTH_FIELD_NED_GAUSS)
+                sf, rate, speeds = (
+                    state.specific_force_body_mss,
+                    state.rate_body_rads,
+                    rotors.speed_rads,
+                )
+                blade = rotors.phase_rad
+                s0 = imu0.sample(t_usec, sf, rate, field, speeds, blade, vib)
+                s1 = imu1.sample(t_usec, sf, rate, field, speeds, blade, vib)
                 streamer.send_imu(t_usec, s0, s1)
                 stats.imu_samples += 1
                 if on_sample is not None:
@@ -257,8 +268,9 @@ class Flight:
                 stop_hold += dt
                 if stop_hold >= 1.0:
                     break
-            if t >= end_s - 1e-9 or (should_stop is not None and k % poll_every == 0
-                                     and should_stop()):
+            if t >= end_s - 1e-9 or (
+                should_stop is not None and k % poll_every == 0 and should_stop()
+            ):
                 break
         stats.end_s = t
         return self.label(impact_s)
@@ -285,17 +297,24 @@ class Flight:
         current = sum(self.rotors.current_a) + 0.5
         used = min(1.0, (current * t / 3600.0) / BATTERY_CAPACITY_AH + 0.05)
         landed = {
-            "ground": LANDED_ON_GROUND, "landed": LANDED_ON_GROUND, "takeoff": LANDED_TAKEOFF,
+            "ground": LANDED_ON_GROUND,
+            "landed": LANDED_ON_GROUND,
+            "takeoff": LANDED_TAKEOFF,
             "land": LANDED_LANDING,
         }.get(phase, LANDED_IN_AIR)
         if phase == "land" and not armed:
             landed = LANDED_ON_GROUND
         mode = {"ground": MODE_STABILIZE, "land": MODE_LAND}.get(phase, MODE_AUTO)
         return Telemetry(
-            armed=armed, mode=mode, landed_state=landed, pos_ned_m=state.pos_ned_m,
-            vel_ned_ms=state.vel_ned_ms, euler_rad=state.euler_rad,
+            armed=armed,
+            mode=mode,
+            landed_state=landed,
+            pos_ned_m=state.pos_ned_m,
+            vel_ned_ms=state.vel_ned_ms,
+            euler_rad=state.euler_rad,
             rate_body_rads=state.rate_body_rads,
-            battery_v=16.6 - 0.012 * current - 2.0 * used, battery_a=current,
+            battery_v=16.6 - 0.012 * current - 2.0 * used,
+            battery_a=current,
             battery_pct=100.0 * (1.0 - used),
         )
 
@@ -303,17 +322,19 @@ class Flight:
         """The flight's truth: fault, onset in vehicle time, mission, environment, seed, versions."""
         f = self.fault
         onset_usec = (
-            None if f.kind == "none" or f.onset_s is None
-            else self.boot_usec + round(math.ceil(f.onset_s * self.physics_hz - 1e-9)
-                                        * 1e6 / self.physics_hz)
+            None
+            if f.kind == "none" or f.onset_s is None
+            else self.boot_usec
+            + round(math.ceil(f.onset_s * self.physics_hz - 1e-9) * 1e6 / self.physics_hz)
         )
         return {
             "format": "fdid-flight-label/1",
             "fault": {
                 "kind": f.kind,
                 "motors": list(f.motors),
-                "thrust_factor": f.thrust_factor if f.kind == "partial" else (
-                    0.0 if f.kind == "prop_loss" else 1.0),
+                "thrust_factor": f.thrust_factor
+                if f.kind == "partial"
+                else (0.0 if f.kind == "prop_loss" else 1.0),
                 "onset_s": f.onset_s,
                 "onset_time_usec": onset_usec,
                 "label": f.label,

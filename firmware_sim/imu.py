@@ -75,8 +75,12 @@ class ImuModel:
     """One simulated IMU; ``sample`` is called at the IMU rate with the true state."""
 
     def __init__(
-        self, rng: np.random.Generator, rate_hz: float, hover_speed_rads: float,
-        spec: ImuSpec | None = None, temperature_degc: float = 35.0,
+        self,
+        rng: np.random.Generator,
+        rate_hz: float,
+        hover_speed_rads: float,
+        spec: ImuSpec | None = None,
+        temperature_degc: float = 35.0,
     ) -> None:
         s = spec or ImuSpec()
         self.spec = s
@@ -87,14 +91,15 @@ class ImuModel:
         self.mag_bias = tuple(float(x) for x in rng.normal(0.0, s.mag_bias_gauss, 3))
         scale = math.sqrt(rate_hz / 200.0)
         self._sigma = np.array(
-            [s.accel_noise_mss * scale] * 3 + [s.gyro_noise_rads * scale] * 3
+            [s.accel_noise_mss * scale] * 3
+            + [s.gyro_noise_rads * scale] * 3
             + [s.mag_noise_gauss] * 3
         )
         # each propeller's own imbalance: a direction and a size, drawn per flight
         self.imbalance = [float(x) for x in rng.uniform(0.4, 1.6, 4)]
         self._vib_dir = [tuple(float(x) for x in rng.normal(0.0, 1.0, 6)) for _ in range(4)]
         self._hover_w2 = hover_speed_rads**2
-        self._phase = [float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 4)]
+        self._phase = [float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 4)]  # imbalance angle
         self._noise = np.empty((0, 9))
         self._k = 0
         self.temperature_degc = temperature_degc
@@ -107,48 +112,54 @@ class ImuModel:
         self._k += 1
         return row
 
-    def advance_rotors(self, speeds_rads: list[float], dt: float) -> None:
-        """Integrate each propeller's rotation phase (called every physics step)."""
-        ph = self._phase
-        for i in range(4):
-            ph[i] = (ph[i] + speeds_rads[i] * dt) % (2.0 * math.pi)
-
     def sample(
         self,
         time_usec: int,
         specific_force_mss: tuple[float, float, float],
         rate_rads: tuple[float, float, float],
-        euler_rad: tuple[float, float, float],
+        field_body_gauss: tuple[float, float, float],
         speeds_rads: list[float],
+        phase_rad: list[float],
         vib_gain: list[float],
     ) -> ImuSample:
-        """One sample. ``vib_gain`` scales each rotor's imbalance (a damaged propeller shakes)."""
+        """One sample. ``field_body_gauss`` is Earth's field in body axes (``body_from_ned``);
+        ``vib_gain`` scales each rotor's imbalance (a damaged propeller shakes more)."""
         s = self.spec
         n = self._next_noise()
-        vib = [0.0] * 6
+        v0 = v1 = v2 = v3 = v4 = v5 = 0.0
+        inv_w2 = 1.0 / self._hover_w2
         for i in range(4):
             w = speeds_rads[i]
-            if w <= 0.0 or vib_gain[i] <= 0.0:
+            gain = vib_gain[i]
+            if w <= 0.0 or gain <= 0.0:
                 continue
-            amp = self.imbalance[i] * vib_gain[i] * w * w / self._hover_w2
-            sn = math.sin(self._phase[i])
+            amp = (
+                self.imbalance[i] * gain * w * w * inv_w2 * math.sin(phase_rad[i] + self._phase[i])
+            )
             d = self._vib_dir[i]
-            for j in range(6):
-                vib[j] += amp * d[j] * sn
+            v0 += amp * d[0]
+            v1 += amp * d[1]
+            v2 += amp * d[2]
+            v3 += amp * d[3]
+            v4 += amp * d[4]
+            v5 += amp * d[5]
         ab, gb, mb = self.accel_bias, self.gyro_bias, self.mag_bias
         va, vg = s.vib_accel_mss, s.vib_gyro_rads
-        accel = tuple(
-            _quantise(specific_force_mss[j] + ab[j] + n[j] + va * vib[j], ACCEL_LSB_MSS,
-                      ACCEL_RANGE_MSS)
-            for j in range(3)
+        f, w_, b = specific_force_mss, rate_rads, field_body_gauss
+        q = _quantise
+        accel = (
+            q(f[0] + ab[0] + n[0] + va * v0, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
+            q(f[1] + ab[1] + n[1] + va * v1, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
+            q(f[2] + ab[2] + n[2] + va * v2, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
         )
-        gyro = tuple(
-            _quantise(rate_rads[j] + gb[j] + n[3 + j] + vg * vib[3 + j], GYRO_LSB_RADS,
-                      GYRO_RANGE_RADS)
-            for j in range(3)
+        gyro = (
+            q(w_[0] + gb[0] + n[3] + vg * v3, GYRO_LSB_RADS, GYRO_RANGE_RADS),
+            q(w_[1] + gb[1] + n[4] + vg * v4, GYRO_LSB_RADS, GYRO_RANGE_RADS),
+            q(w_[2] + gb[2] + n[5] + vg * v5, GYRO_LSB_RADS, GYRO_RANGE_RADS),
         )
-        field = body_from_ned(euler_rad, EARTH_FIELD_NED_GAUSS)
-        mag = tuple(
-            _quantise(field[j] + mb[j] + n[6 + j], MAG_LSB_GAUSS, MAG_RANGE_GAUSS) for j in range(3)
+        mag = (
+            q(b[0] + mb[0] + n[6], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
+            q(b[1] + mb[1] + n[7], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
+            q(b[2] + mb[2] + n[8], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
         )
-        return ImuSample(time_usec, accel, gyro, mag, self.temperature_degc)  # type: ignore[arg-type]
+        return ImuSample(time_usec, accel, gyro, mag, self.temperature_degc)

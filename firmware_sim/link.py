@@ -28,11 +28,14 @@ def open_link(url: str, system_id: int = 1) -> Link:
     """Open ``url`` (``udpout:HOST:PORT``, ``udpin:``, ``tcp:``, ``tcpin:``, ``/dev/tty…,BAUD``)."""
     mavutil = mav.mavutil()
     if not url.startswith(KNOWN_PREFIXES) and not url.startswith("/dev/") and ":" in url:
-        raise ConfigError(f"connection {url!r}: unknown scheme (udpin:, udpout:, tcp:, tcpin:, "
-                          "or a serial device like /dev/ttyUSB0,921600)")
+        raise ConfigError(
+            f"connection {url!r}: unknown scheme (udpin:, udpout:, tcp:, tcpin:, "
+            "or a serial device like /dev/ttyUSB0,921600)"
+        )
     try:
-        conn = mavutil.mavlink_connection(url, source_system=system_id, source_component=1,
-                                          dialect="common", autoreconnect=True)
+        conn = mavutil.mavlink_connection(
+            url, source_system=system_id, source_component=1, dialect="common", autoreconnect=True
+        )
     except (OSError, ValueError) as exc:
         raise ConfigError(f"connection {url!r}: {exc}") from None
     conn.mav.robust_parsing = True

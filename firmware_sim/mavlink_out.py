@@ -36,6 +36,7 @@ class Telemetry:
     battery_a: float
     battery_pct: float
 
+
 # message ids (MAVLink common)
 HEARTBEAT = 0
 SYS_STATUS = 1
@@ -95,6 +96,54 @@ class TlogWriter:
         self._f.close()
 
 
+class Framer:
+    """MAVLink 2 framing with pymavlink's own message definitions (wire order, struct format,
+    CRC extra) and fastcrc; several times quicker than ``msg.pack`` for the hot IMU path, and
+    checked against pymavlink's parser in the tests. Signing is not supported here."""
+
+    _HEADER = struct.Struct("<BBBBBBBBBB")
+
+    def __init__(self, mav_obj: Any) -> None:
+        import fastcrc
+
+        self.mav = mav_obj
+        self._crc = fastcrc.crc16.mcrf4xx
+        self._layouts: dict[type, tuple] = {}
+
+    def _layout(self, cls: type) -> tuple:
+        layout = self._layouts.get(cls)
+        if layout is None:
+            order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
+            identity = order == list(range(len(order)))
+            layout = (cls.unpacker.pack, None if identity else order, cls.crc_extra, cls.id)
+            self._layouts[cls] = layout
+        return layout
+
+    def frame(self, cls: type, *values: Any) -> bytes:
+        """Pack ``cls``'s fields (given in declaration order) into one MAVLink 2 frame."""
+        pack, order, crc_extra, msg_id = self._layout(cls)
+        payload = pack(*values) if order is None else pack(*[values[i] for i in order])
+        payload = payload.rstrip(b"\x00") or payload[:1]
+        mav_obj = self.mav
+        seq = mav_obj.seq
+        mav_obj.seq = (seq + 1) & 0xFF
+        head = self._HEADER.pack(
+            0xFD,
+            len(payload),
+            0,
+            0,
+            seq,
+            mav_obj.srcSystem,
+            mav_obj.srcComponent,
+            msg_id & 0xFF,
+            (msg_id >> 8) & 0xFF,
+            msg_id >> 16,
+        )
+        body = head + payload
+        crc = self._crc(body[1:] + bytes((crc_extra,)))
+        return body + struct.pack("<H", crc)
+
+
 class Streamer:
     """Packs the vehicle's messages on schedule and hands the bytes to every sink."""
 
@@ -102,6 +151,7 @@ class Streamer:
         common = mav.common()
         self._m = common
         self.mav = common.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.framer = Framer(self.mav)
         self.system_id = system_id
         self.sinks: list[Sink] = []
         self.defaults = default_intervals_us(imu_hz)
@@ -109,6 +159,7 @@ class Streamer:
         self._min_interval_us = round(1e6 / max_hz)
         self._next_due: dict[int, float] = dict.fromkeys(self.interval_us, 0.0)
         self._imu_next = 0.0
+        self._tel_next = 0.0
         self.slack_us = 0.5e6 / max_hz  # a message is due within half a physics step
         self.counts: dict[int, int] = dict.fromkeys(self.interval_us, 0)
         self.commands_seen = 0
@@ -131,15 +182,14 @@ class Streamer:
         return t_usec + self.slack_us >= self._imu_next
 
     def telemetry_due(self, t_usec: float) -> bool:
-        """Whether any low-rate message is due now."""
-        return t_usec + self.slack_us >= min(
-            self._next_due[m] if self.interval_us[m] >= 0 else float("inf")
-            for m in TELEMETRY_MESSAGES
-        )
+        """Whether any low-rate message is due now (cheap; checked every few physics steps)."""
+        return t_usec + self.slack_us >= self._tel_next
 
-    def _refresh_imu_next(self) -> None:
-        live = [self._next_due[m] for m in IMU_MESSAGES if self.interval_us[m] >= 0]
-        self._imu_next = min(live) if live else float("inf")
+    def _refresh_next(self) -> None:
+        inf = float("inf")
+        nd, iv = self._next_due, self.interval_us
+        self._imu_next = min(nd[m] if iv[m] >= 0 else inf for m in IMU_MESSAGES)
+        self._tel_next = min(nd[m] if iv[m] >= 0 else inf for m in TELEMETRY_MESSAGES)
 
     def set_interval(self, msg_id: int, interval_us: float, now_usec: float = 0.0) -> bool:
         """Apply a rate request: 0 = default, -1 = off, else µs (capped at the physics rate)."""
@@ -153,13 +203,18 @@ class Streamer:
             value = max(round(interval_us), self._min_interval_us)
         self.interval_us[msg_id] = value
         self._next_due[msg_id] = now_usec
-        self._refresh_imu_next()
+        self._refresh_next()
         log.info("message %d interval now %d us", msg_id, value)
         return True
 
     # --- output --------------------------------------------------------------------------------
     def _emit(self, t_usec: int, msg: Any, msg_id: int) -> None:
+        """Pack a pymavlink message object (the general, slower path) and send it."""
         buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self._write(t_usec, buf, msg_id)
+
+    def _write(self, t_usec: int, buf: bytes, msg_id: int) -> None:
         self.counts[msg_id] = self.counts.get(msg_id, 0) + 1
         for sink in self.sinks:
             sink(t_usec, buf)
@@ -167,38 +222,68 @@ class Streamer:
     def send_imu(self, t_usec: int, imu0: ImuSample, imu1: ImuSample) -> None:
         """Emit whichever IMU messages are due, from IMU 0 (and IMU 1 as SCALED_IMU2)."""
         m = self._m
+        fr = self.framer.frame
         a, g, b = imu0.accel_mss, imu0.gyro_rads, imu0.mag_gauss
         boot_ms = t_usec // 1000
         temp_cdeg = round(imu0.temperature_degc * 100)
         raw, scaled = self.due(RAW_IMU, t_usec), self.due(SCALED_IMU, t_usec)
         if raw or scaled:
             ints = (
-                accel_to_mg(a[0]), accel_to_mg(a[1]), accel_to_mg(a[2]),
-                gyro_to_mrads(g[0]), gyro_to_mrads(g[1]), gyro_to_mrads(g[2]),
-                mag_to_mgauss(b[0]), mag_to_mgauss(b[1]), mag_to_mgauss(b[2]),
+                accel_to_mg(a[0]),
+                accel_to_mg(a[1]),
+                accel_to_mg(a[2]),
+                gyro_to_mrads(g[0]),
+                gyro_to_mrads(g[1]),
+                gyro_to_mrads(g[2]),
+                mag_to_mgauss(b[0]),
+                mag_to_mgauss(b[1]),
+                mag_to_mgauss(b[2]),
             )
             if raw:
-                self._emit(t_usec, m.MAVLink_raw_imu_message(t_usec, *ints, 0, temp_cdeg), RAW_IMU)
+                buf = fr(m.MAVLink_raw_imu_message, t_usec, *ints, 0, temp_cdeg)
+                self._write(t_usec, buf, RAW_IMU)
             if scaled:
-                msg = m.MAVLink_scaled_imu_message(boot_ms, *ints, temp_cdeg)
-                self._emit(t_usec, msg, SCALED_IMU)
+                buf = fr(m.MAVLink_scaled_imu_message, boot_ms, *ints, temp_cdeg)
+                self._write(t_usec, buf, SCALED_IMU)
         if self.due(HIGHRES_IMU, t_usec):
-            msg = m.MAVLink_highres_imu_message(
-                t_usec, a[0], a[1], a[2], g[0], g[1], g[2], b[0], b[1], b[2],
-                1013.25, 0.0, 0.0, imu0.temperature_degc, HIGHRES_FIELDS, 0,
+            buf = fr(
+                m.MAVLink_highres_imu_message,
+                t_usec,
+                a[0],
+                a[1],
+                a[2],
+                g[0],
+                g[1],
+                g[2],
+                b[0],
+                b[1],
+                b[2],
+                1013.25,
+                0.0,
+                0.0,
+                imu0.temperature_degc,
+                HIGHRES_FIELDS,
+                0,
             )
-            self._emit(t_usec, msg, HIGHRES_IMU)
+            self._write(t_usec, buf, HIGHRES_IMU)
         if self.due(SCALED_IMU2, t_usec):
             a1, g1, b1 = imu1.accel_mss, imu1.gyro_rads, imu1.mag_gauss
-            msg = m.MAVLink_scaled_imu2_message(
+            buf = fr(
+                m.MAVLink_scaled_imu2_message,
                 boot_ms,
-                accel_to_mg(a1[0]), accel_to_mg(a1[1]), accel_to_mg(a1[2]),
-                gyro_to_mrads(g1[0]), gyro_to_mrads(g1[1]), gyro_to_mrads(g1[2]),
-                mag_to_mgauss(b1[0]), mag_to_mgauss(b1[1]), mag_to_mgauss(b1[2]),
+                accel_to_mg(a1[0]),
+                accel_to_mg(a1[1]),
+                accel_to_mg(a1[2]),
+                gyro_to_mrads(g1[0]),
+                gyro_to_mrads(g1[1]),
+                gyro_to_mrads(g1[2]),
+                mag_to_mgauss(b1[0]),
+                mag_to_mgauss(b1[1]),
+                mag_to_mgauss(b1[2]),
                 round(imu1.temperature_degc * 100),
             )
-            self._emit(t_usec, msg, SCALED_IMU2)
-        self._refresh_imu_next()
+            self._write(t_usec, buf, SCALED_IMU2)
+        self._refresh_next()
 
     def send_telemetry(self, t_usec: int, tel: Telemetry) -> None:
         """Emit whichever of HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, SYS_STATUS and
@@ -217,26 +302,40 @@ class Streamer:
             self._emit(t_usec, msg, HEARTBEAT)
         if self.due(ATTITUDE, t_usec):
             e, w = tel.euler_rad, tel.rate_body_rads
-            self._emit(t_usec, m.MAVLink_attitude_message(boot_ms, *e, *w), ATTITUDE)
+            buf = self.framer.frame(m.MAVLink_attitude_message, boot_ms, *e, *w)
+            self._write(t_usec, buf, ATTITUDE)
         if self.due(LOCAL_POSITION_NED, t_usec):
             p, v = tel.pos_ned_m, tel.vel_ned_ms
             msg = m.MAVLink_local_position_ned_message(boot_ms, *p, *v)
             self._emit(t_usec, msg, LOCAL_POSITION_NED)
         if self.due(SYS_STATUS, t_usec):
             sensors = (
-                m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | m.MAV_SYS_STATUS_SENSOR_3D_MAG | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                m.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | m.MAV_SYS_STATUS_SENSOR_3D_MAG
+                | m.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                 | m.MAV_SYS_STATUS_SENSOR_BATTERY
             )
             msg = m.MAVLink_sys_status_message(
-                sensors, sensors, sensors, 250, round(tel.battery_v * 1000),
-                round(tel.battery_a * 100), max(0, min(100, round(tel.battery_pct))),
-                0, 0, 0, 0, 0, 0,
+                sensors,
+                sensors,
+                sensors,
+                250,
+                round(tel.battery_v * 1000),
+                round(tel.battery_a * 100),
+                max(0, min(100, round(tel.battery_pct))),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
             )
             self._emit(t_usec, msg, SYS_STATUS)
         if self.due(EXTENDED_SYS_STATE, t_usec):
             msg = m.MAVLink_extended_sys_state_message(0, tel.landed_state)
             self._emit(t_usec, msg, EXTENDED_SYS_STATE)
+        self._refresh_next()
 
     # --- input ---------------------------------------------------------------------------------
     def handle(self, msg: Any, t_usec: int) -> None:
@@ -252,7 +351,9 @@ class Streamer:
             elif msg.command == MAV_CMD_GET_MESSAGE_INTERVAL:
                 msg_id = int(msg.param1)
                 if msg_id in self.interval_us:
-                    reply = self._m.MAVLink_message_interval_message(msg_id, self.interval_us[msg_id])
+                    reply = self._m.MAVLink_message_interval_message(
+                        msg_id, self.interval_us[msg_id]
+                    )
                     self._emit(t_usec, reply, reply.get_msgId())
                     self._ack(t_usec, msg, MAV_RESULT_ACCEPTED)
                 else:
@@ -262,8 +363,12 @@ class Streamer:
         elif kind == "REQUEST_DATA_STREAM":
             if msg.target_system not in (0, self.system_id):
                 return
-            groups = DATA_STREAMS.values() if msg.req_stream_id == 0 else (
-                [DATA_STREAMS[msg.req_stream_id]] if msg.req_stream_id in DATA_STREAMS else []
+            groups = (
+                DATA_STREAMS.values()
+                if msg.req_stream_id == 0
+                else (
+                    [DATA_STREAMS[msg.req_stream_id]] if msg.req_stream_id in DATA_STREAMS else []
+                )
             )
             for group in groups:
                 for msg_id in group:

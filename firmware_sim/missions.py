@@ -40,8 +40,13 @@ class Mission:
     """A reference trajectory sampled at ``REF_HZ``: ``setpoint(t)`` and ``phase(t)``."""
 
     def __init__(
-        self, name: str, commands: list[Command], start_pos: tuple[float, float, float],
-        start_yaw: float, on_ground: bool, duration_s: float,
+        self,
+        name: str,
+        commands: list[Command],
+        start_pos: tuple[float, float, float],
+        start_yaw: float,
+        on_ground: bool,
+        duration_s: float,
     ) -> None:
         self.name = name
         self.commands = commands
@@ -204,7 +209,9 @@ def _waypoints(rng, duration_s):
         )
         cmds.append(Command("goto", target=target, speed_ms=float(rng.uniform(2.0, 5.0))))
         cmds.append(Command("hold", float(rng.uniform(0.5, 3.0))))
-    return Mission("waypoints", cmds, (0.0, 0.0, -alt), float(rng.uniform(-3, 3)), False, duration_s)
+    return Mission(
+        "waypoints", cmds, (0.0, 0.0, -alt), float(rng.uniform(-3, 3)), False, duration_s
+    )
 
 
 def _velocity(rng, duration_s, aggressive=False):
@@ -244,8 +251,9 @@ def _takeoff_land(rng, duration_s):
         legs += math.hypot(target[0], target[1]) / 2.0 + 6.0
     cmds.append(Command("goto", target=(0.0, 0.0, -alt), speed_ms=3.0))
     cmds.append(Command("land", speed_ms=0.7))
-    return Mission("takeoff_land", cmds, (0.0, 0.0, 0.0), float(rng.uniform(-3, 3)), True,
-                   duration_s)
+    return Mission(
+        "takeoff_land", cmds, (0.0, 0.0, 0.0), float(rng.uniform(-3, 3)), True, duration_s
+    )
 
 
 MISSIONS = {

@@ -21,7 +21,8 @@ import numpy as np
 INCH_M = 0.0254
 AIR_DENSITY_KGM3 = 1.225
 HUB_HEIGHT_M = 0.025  # rotor plane above the CG (bundled Propulsion.xml)
-MOTOR_ROTOR_INERTIA_KGM2 = 1.0e-5  # the motor bell, added to the propeller's own inertia
+MOTOR_ROTOR_INERTIA_KGM2 = 1.0e-5
+TWO_PI = 2.0 * math.pi  # the motor bell, added to the propeller's own inertia
 
 
 @dataclass(frozen=True)
@@ -30,7 +31,9 @@ class RotorGeometry:
 
     x_m: tuple[float, float, float, float]  # body x (forward) of each hub
     y_m: tuple[float, float, float, float]  # body y (right) of each hub
-    yaw_dir: tuple[float, float, float, float]  # +1: turns CCW seen from above (its drag yaws right)
+    yaw_dir: tuple[
+        float, float, float, float
+    ]  # +1: turns CCW seen from above (its drag yaws right)
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,13 @@ class Rotors:
         self.thrust_n = [0.0, 0.0, 0.0, 0.0]
         self.current_a = [0.0, 0.0, 0.0, 0.0]
         self.health = [1.0, 1.0, 1.0, 1.0]
+        self.phase_rad = [0.0, 0.0, 0.0, 0.0]  # blade angle of each propeller (vibration phase)
+        # steady-state command for a thrust T: A*T + B*sqrt(T) + C (see throttle_for_thrust)
+        inv_k = 1.0 / (self.ct0 * self._kt_w2)
+        vmax = p.max_volts_v
+        self._thr_a = p.resistance_ohm * self.cp0 * self._kq_w2 / self._ke * inv_k / vmax
+        self._thr_b = self._ke * math.sqrt(inv_k) / vmax
+        self._thr_c = p.resistance_ohm * p.no_load_current_a / vmax
         self.hover_speed_rads = self.speed_for_thrust(1.4 * 9.80665 / 4.0)
 
     # --- steady-state relations, used by the controller's thrust-to-throttle map --------------
@@ -131,12 +141,10 @@ class Rotors:
         return math.sqrt(max(thrust_n, 0.0) / (self.ct0 * self._kt_w2))
 
     def throttle_for_thrust(self, thrust_n: float) -> float:
-        """Steady-state ESC command (0..1) that gives ``thrust_n`` in still air."""
-        p = self.params
-        w = self.speed_for_thrust(thrust_n)
-        torque = self.cp0 * self._kq_w2 * w * w
-        volts = p.resistance_ohm * (torque / self._ke + p.no_load_current_a) + self._ke * w
-        return volts / p.max_volts_v
+        """Steady-state ESC command that gives ``thrust_n`` in still air: the motor's voltage
+        balance V = R (Q / kt + I0) + ke w with w and Q from the hover thrust and power laws."""
+        t = thrust_n if thrust_n > 0.0 else 0.0
+        return self._thr_a * t + self._thr_b * math.sqrt(t) + self._thr_c
 
     def max_thrust_n(self) -> float:
         """Steady-state thrust of one healthy rotor at full command in still air."""
@@ -199,6 +207,7 @@ class Rotors:
             drag_torque = health * cp * self._kq_w2 * w2
             drive = ke * (current - (i0 if w > 0.0 else 0.0))
             w_new = w + dt * (drive - drag_torque) / p.inertia_kgm2
+            self.phase_rad[i] = (self.phase_rad[i] + w * dt) % TWO_PI
             self.speed_rads[i] = w_new if w_new > 0.0 else 0.0
             self.thrust_n[i] = thrust
             self.current_a[i] = current if current > 0.0 else 0.0
