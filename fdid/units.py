@@ -8,24 +8,25 @@ GRAVITY_MSS = 9.80665
 INT16_MAX = 32767
 
 
-def _int16(value: float) -> int:
-    v = round(value)
-    return INT16_MAX if v > INT16_MAX else (-INT16_MAX if v < -INT16_MAX else int(v))
+_MG_PER_MSS = 1000.0 / GRAVITY_MSS
 
 
 def accel_to_mg(accel_mss: float) -> int:
     """m/s² → milli-g, rounded and clamped to int16 (MAVLink's SCALED_IMU/RAW_IMU fields)."""
-    return _int16(accel_mss / GRAVITY_MSS * 1000.0)
+    v = round(accel_mss * _MG_PER_MSS)
+    return INT16_MAX if v > INT16_MAX else (-INT16_MAX if v < -INT16_MAX else v)
 
 
 def gyro_to_mrads(gyro_rads: float) -> int:
     """rad/s → mrad/s, clamped to int16 (±32.8 rad/s, about ±1877 °/s)."""
-    return _int16(gyro_rads * 1000.0)
+    v = round(gyro_rads * 1000.0)
+    return INT16_MAX if v > INT16_MAX else (-INT16_MAX if v < -INT16_MAX else v)
 
 
 def mag_to_mgauss(mag_gauss: float) -> int:
     """gauss → milligauss, clamped to int16."""
-    return _int16(mag_gauss * 1000.0)
+    v = round(mag_gauss * 1000.0)
+    return INT16_MAX if v > INT16_MAX else (-INT16_MAX if v < -INT16_MAX else v)
 
 
 def mg_to_accel(mg: float) -> float:

@@ -16,6 +16,7 @@ import numpy as np
 from firmware_sim.rotors import Rotors
 
 GRAVITY_MSS = 9.80665
+YAW_HEADROOM = 0.2  # share of a motor's full thrust that yaw may move it by
 
 
 @dataclass(frozen=True)
@@ -78,32 +79,53 @@ class Mixer:
         self.max_thrust_n = rotors.max_thrust_n()
 
     def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
-        """Per-motor thrusts within [0, max]; roll/pitch keep priority over yaw and collective."""
-        inv = self._inv
+        """Per-motor thrusts within [0, max]; roll/pitch keep priority over collective, and yaw
+        gets only what is left (written out per motor: this runs at the physics rate)."""
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), (d0, d1, d2, d3) = self._inv
         tmax = self.max_thrust_n
-        base = [r[0] * thrust_n + r[1] * tx + r[2] * ty for r in inv]
-        lo, hi = min(base), max(base)
-        if hi - lo > tmax:  # attitude demand alone exceeds the range: shrink it
-            mean = 0.25 * sum(base)
+        m0 = a0 * thrust_n + a1 * tx + a2 * ty
+        m1 = b0 * thrust_n + b1 * tx + b2 * ty
+        m2 = c0 * thrust_n + c1 * tx + c2 * ty
+        m3 = d0 * thrust_n + d1 * tx + d2 * ty
+        lo = min(m0, m1, m2, m3)
+        hi = max(m0, m1, m2, m3)
+        if hi - lo > tmax:  # attitude demand alone exceeds the range: shrink it about the mean
+            mean = 0.25 * (m0 + m1 + m2 + m3)
             k = tmax / (hi - lo)
-            base = [mean + k * (b - mean) for b in base]
-            lo, hi = min(base), max(base)
-        if lo < 0.0:
-            base = [b - lo for b in base]
-        elif hi > tmax:
-            base = [b - (hi - tmax) for b in base]
-        yaw = [r[3] * tz for r in inv]
+            m0, m1, m2, m3 = (mean + k * (m0 - mean), mean + k * (m1 - mean),
+                              mean + k * (m2 - mean), mean + k * (m3 - mean))
+            lo = min(m0, m1, m2, m3)
+            hi = max(m0, m1, m2, m3)
+        shift = -lo if lo < 0.0 else (tmax - hi if hi > tmax else 0.0)
+        base = (m0 + shift, m1 + shift, m2 + shift, m3 + shift)
+        # yaw gets what is left, as on ArduPilot: never more than a fixed headroom per motor, and
+        # never cutting a motor below half its thrust, so yaw cannot starve lift or attitude
+        yaw = (a3 * tz, b3 * tz, c3 * tz, d3 * tz)
         s = 1.0
-        for b, y in zip(base, yaw, strict=True):
-            if y > 0.0 and b + y > tmax:
-                s = min(s, (tmax - b) / y)
-            elif y < 0.0 and b + y < 0.0:
-                s = min(s, -b / y)
-        s = max(s, 0.0)
-        out = []
-        for b, y in zip(base, yaw, strict=True):
-            t = b + s * y
-            out.append(0.0 if t < 0.0 else (tmax if t > tmax else t))
+        head = YAW_HEADROOM * tmax
+        for i in range(4):
+            y = yaw[i]
+            b = base[i]
+            if y > 0.0:
+                room = tmax - b
+                room = head if head < room else room
+                if y > room:
+                    s = min(s, room / y)
+            elif y < 0.0:
+                room = 0.5 * b
+                room = head if head < room else room
+                if -y > room:
+                    s = min(s, -room / y)
+        if s < 0.0:
+            s = 0.0
+        out = [base[0] + s * yaw[0], base[1] + s * yaw[1], base[2] + s * yaw[2],
+               base[3] + s * yaw[3]]
+        for i in range(4):
+            t = out[i]
+            if t < 0.0:
+                out[i] = 0.0
+            elif t > tmax:
+                out[i] = tmax
         return out
 
 

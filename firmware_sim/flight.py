@@ -188,13 +188,25 @@ class Flight:
         outer_every = max(1, round(hz / OUTER_LOOP_HZ))
         k = 0
         del sp0
+        # hot-loop bindings: this loop runs at the physics rate in every campaign flight
+        af_step, af_state, set_loads = af.step, af.state, af.set_rotor_loads
+        rotor_step, imu_due, send_imu = rotors.step, streamer.imu_due, streamer.send_imu
+        fc_update = fc.update
+        outer_dt = outer_every * dt
+        boot_usec = self.boot_usec
+        vib = _vib_gain(rotors.health)
+        phase = mission.phase(0.0)
         while True:
             t = k * dt
             if k >= onset_step:
                 rotors.health = list(fault_health)  # enforced every step: nothing can undo it
-            phase = mission.phase(t)
+                if k == onset_step:
+                    vib = _vib_gain(rotors.health)
+            outer = k % outer_every == 0
+            if outer:
+                phase = mission.phase(t)
             # arming, take-off and landing logic
-            if not armed and phase in ("takeoff",):
+            if not armed and phase == "takeoff":
                 armed = True
                 fc.reset()
             if phase == "ground":
@@ -202,17 +214,15 @@ class Flight:
                 if mission.on_ground and t > 0.5:
                     armed = True
             elif armed:
-                sp = mission.setpoint(t) if k % outer_every == 0 else None
-                airborne = not state.on_ground
-                throttle = fc.update(
+                throttle = fc_update(
                     dt,
-                    sp,
+                    mission.setpoint(t) if outer else None,
                     state.pos_ned_m,
                     state.vel_ned_ms,
                     state.euler_rad,
                     state.rate_body_rads,
-                    integrate=airborne or phase != "takeoff",
-                    outer_dt=outer_every * dt,
+                    not state.on_ground or phase != "takeoff",
+                    outer_dt,
                 )
                 if phase == "land" and state.on_ground and abs(state.vel_ned_ms[2]) < 0.3:
                     armed = False
@@ -220,19 +230,15 @@ class Flight:
                     throttle = [0.0] * 4
             else:
                 throttle = [0.0] * 4
-            loads = rotors.step(throttle, dt, state.air_body_ms, state.rate_body_rads)
-            af.set_rotor_loads(loads)
+            set_loads(rotor_step(throttle, dt, state.air_body_ms, state.rate_body_rads))
             if k % wind_every == 0:
                 af.set_wind_ned(self.wind.at(t))
-            af.step()
+            af_step()
             k += 1
             t = k * dt
-            state = af.state()
-            if not math.isfinite(state.pos_ned_m[2] + state.rate_body_rads[0]):
-                raise SimulationError(f"JSBSim state became non-finite at t={t:.3f} s")
-            t_usec = self.boot_usec + round(k * step_usec)
-            if streamer.imu_due(t_usec):
-                vib = _vib_gain(rotors.health)
+            state = af_state()
+            t_usec = boot_usec + round(k * step_usec)
+            if imu_due(t_usec):
                 field = body_from_ned(state.euler_rad, EARTH_FIELD_NED_GAUSS)
                 sf, rate, speeds = (
                     state.specific_force_body_mss,
@@ -242,14 +248,17 @@ class Flight:
                 blade = rotors.phase_rad
                 s0 = imu0.sample(t_usec, sf, rate, field, speeds, blade, vib)
                 s1 = imu1.sample(t_usec, sf, rate, field, speeds, blade, vib)
-                streamer.send_imu(t_usec, s0, s1)
+                send_imu(t_usec, s0, s1)
                 stats.imu_samples += 1
                 if on_sample is not None:
                     on_sample(t_usec, state, s0, s1)
             if k % telemetry_every == 0 and streamer.telemetry_due(t_usec):
                 streamer.send_telemetry(t_usec, self._telemetry(state, phase, armed, t))
-            if k % stat_every == 0 and k < onset_step:
-                self._track(state, phase, t)
+            if k % stat_every == 0:
+                if not math.isfinite(state.pos_ned_m[2] + state.rate_body_rads[0]):
+                    raise SimulationError(f"JSBSim state became non-finite at t={t:.3f} s")
+                if k < onset_step:
+                    self._track(state, phase, t)
             if link is not None and k % poll_every == 0:
                 while (msg := link.recv_msg()) is not None:
                     streamer.handle(msg, t_usec)

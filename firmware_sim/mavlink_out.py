@@ -65,6 +65,7 @@ MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 
 # tlog timestamps: a fixed epoch plus vehicle time, so recordings are reproducible
+_INF = float("inf")
 TLOG_EPOCH_USEC = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z
 
 
@@ -186,10 +187,9 @@ class Streamer:
         return t_usec + self.slack_us >= self._tel_next
 
     def _refresh_next(self) -> None:
-        inf = float("inf")
         nd, iv = self._next_due, self.interval_us
-        self._imu_next = min(nd[m] if iv[m] >= 0 else inf for m in IMU_MESSAGES)
-        self._tel_next = min(nd[m] if iv[m] >= 0 else inf for m in TELEMETRY_MESSAGES)
+        self._imu_next = min([nd[m] for m in IMU_MESSAGES if iv[m] >= 0] or [_INF])
+        self._tel_next = min([nd[m] for m in TELEMETRY_MESSAGES if iv[m] >= 0] or [_INF])
 
     def set_interval(self, msg_id: int, interval_us: float, now_usec: float = 0.0) -> bool:
         """Apply a rate request: 0 = default, -1 = off, else µs (capped at the physics rate)."""

@@ -197,11 +197,14 @@ class Rotors:
                 self.thrust_n[i] = 0.0
                 self.current_a[i] = 0.0
                 continue
-            jr = (inflow * two_pi_over_d / w) if w > 1.0 else 0.0
-            ct = ((ct3 * jr + ct2) * jr + ct1) * jr + ct0
-            cp = ((cp3 * jr + cp2) * jr + cp1) * jr + cp0
-            if ct < 0.0:
-                ct = 0.0
+            if inflow > 0.0 and w > 1.0:  # advance ratio J > 0: less thrust and power
+                jr = inflow * two_pi_over_d / w
+                ct = ((ct3 * jr + ct2) * jr + ct1) * jr + ct0
+                cp = ((cp3 * jr + cp2) * jr + cp1) * jr + cp0
+                if ct < 0.0:
+                    ct = 0.0
+            else:
+                ct, cp = ct0, cp0
             w2 = w * w
             thrust = health * ct * self._kt_w2 * w2
             drag_torque = health * cp * self._kq_w2 * w2
