@@ -156,12 +156,13 @@ class Airframe:
         for setter, v in zip(self._wind, wind_ned_ms, strict=True):
             setter(v / FT_M)
 
-    def set_turbulence(self, severity: int, windspeed_20ft_ms: float) -> None:
-        """JSBSim's MIL-spec Dryden turbulence (severity 0 none .. 7); it scales with airspeed."""
+    def set_turbulence(self, w20_ms: float) -> None:
+        """JSBSim's MIL-spec Dryden turbulence at low altitude, of intensity ``w20_ms`` (the
+        handbook's "wind speed at 20 ft"; 0 turns it off). It scales with airspeed."""
         fdm = self.fdm
-        fdm["atmosphere/turb-type"] = 3 if severity > 0 else 0
-        fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = windspeed_20ft_ms / FT_M
-        fdm["atmosphere/turbulence/milspec/severity"] = severity
+        fdm["atmosphere/turb-type"] = 3 if w20_ms > 0 else 0
+        fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = w20_ms / FT_M
+        fdm["atmosphere/turbulence/milspec/severity"] = 3
 
     def step(self) -> None:
         """Advance JSBSim by one ``dt``."""

@@ -36,6 +36,7 @@ def _positive(kind: type):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from firmware_sim.environment import TURBULENCE_LEVELS
     from firmware_sim.missions import MISSIONS
 
     p = _Parser(prog="firmware-sim", description=__doc__.split("\n\n")[0].replace("``", ""))
@@ -77,10 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fly.add_argument(
         "--turbulence",
-        type=int,
-        choices=range(0, 8),
-        metavar="0-7",
-        help="JSBSim MIL-spec turbulence severity (default 0 calm, 3 in wind)",
+        choices=TURBULENCE_LEVELS,
+        help="Dryden turbulence: none, light, moderate, severe (default none; moderate in wind)",
     )
     fly.add_argument(
         "--mass",
@@ -147,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _fly(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from firmware_sim.environment import Environment
+    from firmware_sim.environment import TURBULENCE_LEVELS, Environment
     from firmware_sim.faults import FaultSpec, parse_partial, parse_prop_loss
     from firmware_sim.flight import Flight, FlightConfig
     from firmware_sim.link import open_link
@@ -167,7 +166,8 @@ def _fly(args: argparse.Namespace) -> int:
     if not 0.98 <= mass <= 1.82:
         raise ConfigError(f"--mass {mass:g}: expected 0.98..1.82 kg (1.4 kg ±30 %)")
     rng = np.random.default_rng([args.seed, 1])
-    turbulence = args.turbulence if args.turbulence is not None else (3 if args.wind > 0 else 0)
+    level = args.turbulence or ("moderate" if args.wind > 0 else "none")
+    turbulence = TURBULENCE_LEVELS.index(level)
     env = Environment(
         wind_speed_ms=args.wind,
         wind_from_deg=round(float(rng.uniform(0, 360)), 1),

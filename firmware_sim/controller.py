@@ -25,9 +25,9 @@ class ControllerConfig:
 
     nominal_mass_kg: float = 1.4
     inertia_kgm2: tuple[float, float, float] = (0.019, 0.019, 0.0252)
-    pos_p: float = 1.0
-    vel_xy_p: float = 2.2
-    vel_xy_i: float = 0.6
+    pos_p: float = 2.0
+    vel_xy_p: float = 3.5
+    vel_xy_i: float = 1.5
     vel_z_p: float = 4.0
     vel_z_i: float = 2.0
     max_speed_xy_ms: float = 6.0
@@ -53,6 +53,7 @@ class Setpoint:
     yaw_rad: float | None = 0.0
     yaw_rate_rads: float = 0.0
     max_tilt_rad: float | None = None
+    acc_ned_mss: tuple[float, float, float] = (0.0, 0.0, 0.0)  # feed-forward of the reference
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -196,12 +197,16 @@ class FlightController:
             vi[0] = _clip(vi[0] + ex * dt * c.vel_xy_i, 3.0)
             vi[1] = _clip(vi[1] + ey * dt * c.vel_xy_i, 3.0)
             vi[2] = _clip(vi[2] + ez * dt * c.vel_z_i, 6.0)
-        ax = c.vel_xy_p * ex + vi[0]
-        ay = c.vel_xy_p * ey + vi[1]
-        az = _clip(c.vel_z_p * ez + vi[2], 0.8 * GRAVITY_MSS)
+        ff = sp.acc_ned_mss
+        ax = c.vel_xy_p * ex + vi[0] + ff[0]
+        ay = c.vel_xy_p * ey + vi[1] + ff[1]
+        az = _clip(c.vel_z_p * ez + vi[2] + ff[2], 0.8 * GRAVITY_MSS)
         lift = GRAVITY_MSS - az  # upward specific force wanted
+        # tilt from the horizontal demand against at least 0.7 g of lift, so that a fast descent
+        # (little lift) does not turn a modest horizontal demand into a steep bank
+        lift_t = lift if lift > 0.7 * GRAVITY_MSS else 0.7 * GRAVITY_MSS
         max_tilt = sp.max_tilt_rad if sp.max_tilt_rad is not None else c.max_tilt_rad
-        axy_max = lift * math.tan(max_tilt)
+        axy_max = lift_t * math.tan(max_tilt)
         axy = math.hypot(ax, ay)
         if axy > axy_max:
             k = axy_max / axy
@@ -210,8 +215,8 @@ class FlightController:
         cpsi, spsi = math.cos(psi), math.sin(psi)
         a_fwd = cpsi * ax + spsi * ay
         a_right = -spsi * ax + cpsi * ay
-        theta_sp = -math.atan2(a_fwd, lift)
-        phi_sp = math.atan2(a_right * math.cos(theta_sp), lift)
+        theta_sp = -math.atan2(a_fwd, lift_t)
+        phi_sp = math.atan2(a_right * math.cos(theta_sp), lift_t)
         psi_sp = psi if sp.yaw_rad is None else sp.yaw_rad
         self.attitude_sp = (phi_sp, theta_sp, psi_sp)
         self._yaw_hold = sp.yaw_rad is not None

@@ -13,6 +13,18 @@ import numpy as np
 
 from firmware_sim.errors import ConfigError
 
+# Low-altitude MIL-HDBK-1797 (Dryden) turbulence: its intensity is set by W20, the "wind speed at
+# 20 ft" (the exceedance severity matters only higher up). W20 equal to the mean wind gives about
+# 19 % gust intensity near the ground, what drone pilots call moderate; light and severe scale it.
+TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
+TURBULENCE_W20_FACTOR = (0.0, 0.5, 1.0, 1.6)
+TURBULENCE_MIN_WIND_MS = 3.0  # turbulence in near-calm air is scaled as if the wind were this
+
+
+def turbulence_w20_ms(level: int, wind_ms: float) -> float:
+    """JSBSim's W20 intensity for a turbulence level in a mean wind of ``wind_ms``."""
+    return TURBULENCE_W20_FACTOR[level] * max(wind_ms, TURBULENCE_MIN_WIND_MS)
+
 
 @dataclass(frozen=True)
 class Environment:
@@ -20,7 +32,7 @@ class Environment:
 
     wind_speed_ms: float = 0.0
     wind_from_deg: float = 0.0  # meteorological: where the wind comes from
-    turbulence_severity: int = 0  # JSBSim MIL-spec severity 0 (none) .. 7
+    turbulence_severity: int = 0  # 0 none, 1 light, 2 moderate, 3 severe (TURBULENCE_LEVELS)
     gust_rate_per_min: float = 0.0
     gust_max_ms: float = 0.0
     mass_kg: float = 1.4
@@ -35,9 +47,9 @@ class Environment:
         return Environment(
             wind_speed_ms=round(speed, 2),
             wind_from_deg=round(float(rng.uniform(0.0, 360.0)), 1),
-            turbulence_severity=int(rng.choice([0, 1, 2, 3, 4], p=[0.2, 0.25, 0.25, 0.2, 0.1])),
-            gust_rate_per_min=round(float(rng.uniform(0.0, 6.0)), 2),
-            gust_max_ms=round(float(rng.uniform(0.0, 3.0 + 0.3 * speed)), 2),
+            turbulence_severity=int(rng.choice(4, p=[0.2, 0.35, 0.35, 0.1])),
+            gust_rate_per_min=round(float(rng.uniform(0.0, 4.0)), 2),
+            gust_max_ms=round(float(rng.uniform(0.0, 2.0 + 0.2 * speed)), 2),
             mass_kg=round(1.4 * float(rng.uniform(0.7, 1.3)), 3),
         )
 
@@ -58,7 +70,7 @@ class WindField:
         self._gusts = [
             (
                 float(rng.uniform(0.0, duration_s)),  # start
-                float(rng.uniform(0.5, 3.0)),  # length
+                float(rng.uniform(1.0, 4.0)),  # length
                 float(rng.uniform(0.3, 1.0)) * env.gust_max_ms,  # peak
                 float(rng.uniform(0.0, 2.0 * math.pi)),  # horizontal direction
                 float(rng.uniform(-0.2, 0.2)),  # vertical share

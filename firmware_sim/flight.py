@@ -18,7 +18,7 @@ import numpy as np
 from firmware_sim import __version__
 from firmware_sim.airframe import Airframe, TrueState
 from firmware_sim.controller import FlightController
-from firmware_sim.environment import Environment, WindField
+from firmware_sim.environment import Environment, WindField, turbulence_w20_ms
 from firmware_sim.errors import ConfigError, SimulationError
 from firmware_sim.faults import FaultSpec
 from firmware_sim.imu import EARTH_FIELD_NED_GAUSS, ImuModel, ImuSample, ImuSpec, body_from_ned
@@ -164,7 +164,7 @@ class Flight:
         mission = self.mission
         sp0 = mission.setpoint(0.0)
         af.initialise(0.0 if mission.on_ground else -mission.start_pos[2], mission.start_yaw)
-        af.set_turbulence(env.turbulence_severity, max(env.wind_speed_ms, 1.0))
+        af.set_turbulence(turbulence_w20_ms(env.turbulence_severity, env.wind_speed_ms))
         rotors, fc, imu0, imu1 = self.rotors, self.controller, self.imus[0], self.imus[1]
         armed = not mission.on_ground
         if armed:

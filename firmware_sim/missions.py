@@ -21,6 +21,7 @@ PHASES = ("ground", "takeoff", "mission", "land", "landed")
 MIN_ALT_M = 4.0
 MAX_ALT_M = 30.0
 MAX_RANGE_M = 60.0
+MAX_VERTICAL_ACCEL_MSS = 2.5
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,8 @@ class Mission:
                 lim = cmd.accel_mss * dt
                 if n > lim:
                     dv = [x / n * lim for x in dv]
+                vlim = MAX_VERTICAL_ACCEL_MSS * dt  # vertical demand stays gentle, as on AP/PX4
+                dv[2] = vlim if dv[2] > vlim else (-vlim if dv[2] < -vlim else dv[2])
                 v = [v[i] + dv[i] for i in range(3)]
                 p = [p[i] + v[i] * dt for i in range(3)]
                 if phase == PHASES.index("land") and p[2] > 0.3:
@@ -127,6 +130,9 @@ class Mission:
             push(0.0)
         self._pos = pos
         self._vel = vel
+        acc = [tuple((b - a) * REF_HZ for a, b in zip(v0, v1, strict=True))
+               for v0, v1 in zip(vel[:-1], vel[1:], strict=True)]
+        self._acc = [*acc, (0.0, 0.0, 0.0)]
         self._yaw = yaws
         self._rate = rates
         self._phase = phases
@@ -137,7 +143,8 @@ class Mission:
 
     def setpoint(self, t_s: float) -> Setpoint:
         k = self._index(t_s)
-        return Setpoint(self._pos[k], self._vel[k], self._yaw[k], self._rate[k])
+        return Setpoint(self._pos[k], self._vel[k], self._yaw[k], self._rate[k], None,
+                        self._acc[k])
 
     def phase(self, t_s: float) -> str:
         return PHASES[self._phase[self._index(t_s)]]
@@ -222,11 +229,12 @@ def _velocity(rng, duration_s, aggressive=False):
     while t < duration_s:
         seconds = float(rng.uniform(1.5, 4.0) if aggressive else rng.uniform(2.0, 6.0))
         if aggressive and rng.uniform() < 0.25:
-            rate = float(rng.choice([-1, 1]) * rng.uniform(1.5, 3.5))  # a yaw spin
+            rate = float(rng.choice([-1, 1]) * rng.uniform(1.5, 3.5))  # a yaw spin, from rest
+            cmds.append(Command("vel", 1.5, target=(0.0, 0.0, 0.0), accel_mss=4.0))
             cmds.append(Command("yaw_rate", seconds, yaw_rate_rads=rate))
         else:
             vel = _draw_velocity(rng, here, 5.0, 3.0 if aggressive else 1.5)
-            accel = float(rng.uniform(4.0, 6.5) if aggressive else rng.uniform(1.5, 3.0))
+            accel = float(rng.uniform(3.5, 5.5) if aggressive else rng.uniform(1.5, 3.0))
             yaw = float(rng.uniform(-math.pi, math.pi)) if rng.uniform() < 0.5 else None
             cmds.append(Command("vel", seconds, target=vel, accel_mss=accel, yaw_rad=yaw))
             here = _advance(here, vel, seconds)
