@@ -1,5 +1,5 @@
-"""The one place that imports pymavlink, so that MAVLink 2 is chosen before ``mavutil`` picks its
-dialect and wire version (it does so at import time, from the ``MAVLINK20`` environment variable)."""
+"""The one place that imports pymavlink, so that MAVLink 2 is chosen before ``mavutil`` picks
+its dialect and wire version (it does so at import time, from the ``MAVLINK20`` variable)."""
 
 from __future__ import annotations
 

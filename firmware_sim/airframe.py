@@ -1,5 +1,6 @@
-"""The JSBSim side of the vehicle: our copy of the bundled F450 airframe, stepped at a fixed rate, with
-the rotor forces written in as external reactions and the true state read back in SI units."""
+"""The JSBSim side of the vehicle: our copy of the bundled F450 airframe, stepped at a fixed
+rate, with the rotor forces written in as external reactions and the true state read back in
+SI units."""
 
 from __future__ import annotations
 

@@ -115,8 +115,13 @@ def fly_one(planned: PlannedFlight, spec: CampaignSpec, out: Path) -> dict[str, 
     from firmware_sim.flight import Flight, FlightConfig
     from firmware_sim.mavlink_out import Streamer, TlogWriter
 
-    config = FlightConfig(mission=planned.mission, duration_s=spec.duration_s, fault=planned.fault,
-                          seed=planned.seed, imu_hz=spec.imu_hz)
+    config = FlightConfig(
+        mission=planned.mission,
+        duration_s=spec.duration_s,
+        fault=planned.fault,
+        seed=planned.seed,
+        imu_hz=spec.imu_hz,
+    )
     flight = Flight(config)
     streamer = Streamer(config.imu_hz, flight.physics_hz)
     tlog = out / f"{planned.name}.tlog"
@@ -152,8 +157,10 @@ def _check_manifest(out: Path, spec: CampaignSpec) -> None:
             raise ConfigError(f"{path}: unreadable campaign manifest ({exc})") from None
         same = {k: v for k, v in (have.get("spec") or {}).items() if k != "flights"}
         if same != {k: v for k, v in wanted["spec"].items() if k != "flights"}:
-            raise ConfigError(f"{out} holds a campaign with other settings ({have.get('spec')}); "
-                              "use another --out, or the same settings (more flights is fine)")
+            raise ConfigError(
+                f"{out} holds a campaign with other settings ({have.get('spec')}); "
+                "use another --out, or the same settings (more flights is fine)"
+            )
         if have["spec"].get("flights", 0) >= spec.flights:
             return
         # the plan of N flights is the first N of a longer plan: growing a campaign is allowed
@@ -161,8 +168,9 @@ def _check_manifest(out: Path, spec: CampaignSpec) -> None:
     path.write_text(json.dumps(wanted, indent=2) + "\n")
 
 
-def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
-                 progress: bool = True) -> str:
+def run_campaign(
+    spec: CampaignSpec, out: Path, workers: int | None = None, progress: bool = True
+) -> str:
     """Fly every planned flight not yet in ``out``; return a printable summary."""
     flights = plan(spec)
     _check_manifest(out, spec)
@@ -187,7 +195,9 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None,
     wall = time.perf_counter() - wall0
     summary = summarise(out, flights)
     (out / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
-    speed = f", {sim_s / wall / workers:.0f}x real time per core on {workers} workers" if todo else ""
+    speed = (
+        f", {sim_s / wall / workers:.0f}x real time per core on {workers} workers" if todo else ""
+    )
     return (
         f"campaign {out}: {len(flights)} flights ({len(todo)} flown now in {wall:.1f} s{speed}); "
         f"{summary['flight_hours']:.2f} flight-hours; faults {summary['by_kind']}; "
@@ -206,8 +216,9 @@ def summarise(out: Path, flights: list[PlannedFlight]) -> dict[str, Any]:
     normal = [lab for lab in labels if lab["fault"]["kind"] == "none"]
     by_mission: dict[str, dict[str, float]] = {}
     for lab in normal:
-        m = by_mission.setdefault(lab["mission"], {"flights": 0, "max_tilt_deg": 0.0,
-                                                   "max_track_err_m": 0.0})
+        m = by_mission.setdefault(
+            lab["mission"], {"flights": 0, "max_tilt_deg": 0.0, "max_track_err_m": 0.0}
+        )
         m["flights"] += 1
         m["max_tilt_deg"] = max(m["max_tilt_deg"], lab["stats"]["max_tilt_deg"])
         m["max_track_err_m"] = max(m["max_track_err_m"], lab["stats"]["max_track_err_m"])
@@ -219,8 +230,9 @@ def summarise(out: Path, flights: list[PlannedFlight]) -> dict[str, Any]:
         "normal": {
             "flights": len(normal),
             "max_tilt_deg": max((lab["stats"]["max_tilt_deg"] for lab in normal), default=0.0),
-            "max_track_err_m": max((lab["stats"]["max_track_err_m"] for lab in normal),
-                                   default=0.0),
+            "max_track_err_m": max(
+                (lab["stats"]["max_track_err_m"] for lab in normal), default=0.0
+            ),
             "ground_contacts": sum(lab["stats"]["ground_contact_s"] is not None for lab in normal),
             "by_mission": by_mission,
         },

@@ -62,7 +62,7 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 class Mixer:
-    """Quad-X mixer: collective thrust and body torques to four motor thrusts, yaw given up first."""
+    """Quad-X mixer: collective thrust and body torques to four motor thrusts; yaw yields first."""
 
     def __init__(self, rotors: Rotors) -> None:
         g = rotors.geometry
@@ -93,8 +93,12 @@ class Mixer:
         if hi - lo > tmax:  # attitude demand alone exceeds the range: shrink it about the mean
             mean = 0.25 * (m0 + m1 + m2 + m3)
             k = tmax / (hi - lo)
-            m0, m1, m2, m3 = (mean + k * (m0 - mean), mean + k * (m1 - mean),
-                              mean + k * (m2 - mean), mean + k * (m3 - mean))
+            m0, m1, m2, m3 = (
+                mean + k * (m0 - mean),
+                mean + k * (m1 - mean),
+                mean + k * (m2 - mean),
+                mean + k * (m3 - mean),
+            )
             lo = min(m0, m1, m2, m3)
             hi = max(m0, m1, m2, m3)
         shift = -lo if lo < 0.0 else (tmax - hi if hi > tmax else 0.0)
@@ -119,8 +123,12 @@ class Mixer:
                     s = min(s, -room / y)
         if s < 0.0:
             s = 0.0
-        out = [base[0] + s * yaw[0], base[1] + s * yaw[1], base[2] + s * yaw[2],
-               base[3] + s * yaw[3]]
+        out = [
+            base[0] + s * yaw[0],
+            base[1] + s * yaw[1],
+            base[2] + s * yaw[2],
+            base[3] + s * yaw[3],
+        ]
         for i in range(4):
             t = out[i]
             if t < 0.0:
@@ -178,7 +186,7 @@ class FlightController:
 
     def _outer(self, dt, sp, pos_ned_m, vel_ned_ms, euler_rad, integrate) -> None:
         c = self.cfg
-        phi, theta, psi = euler_rad
+        _phi, _theta, psi = euler_rad
         # position -> velocity
         vx, vy, vz = sp.vel_ned_ms
         if sp.pos_ned_m is not None:

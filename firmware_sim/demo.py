@@ -38,13 +38,32 @@ def run_demo(seed: int | None = None, port: int = 14560) -> int:
     with tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp:
         record = Path(tmp) / "demo.tlog"
         cmd = [
-            sys.executable, "-m", "firmware_sim.cli", "fly", "--mission", mission,
-            "--fault", "+".join(map(str, motors)), "--at", str(onset), "--seed", str(seed),
-            "--duration", str(DURATION_S), "--realtime", "--wind", "3",
-            "--connect", f"udpout:127.0.0.1:{port}", "--record", str(record),
+            sys.executable,
+            "-m",
+            "firmware_sim.cli",
+            "fly",
+            "--mission",
+            mission,
+            "--fault",
+            "+".join(map(str, motors)),
+            "--at",
+            str(onset),
+            "--seed",
+            str(seed),
+            "--duration",
+            str(DURATION_S),
+            "--realtime",
+            "--wind",
+            "3",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--record",
+            str(record),
         ]
-        print(f"demo: seed {seed}; the simulated F450 flies a {mission} mission in real time and "
-              f"streams MAVLink 2 to udp:127.0.0.1:{port}")
+        print(
+            f"demo: seed {seed}; the simulated F450 flies a {mission} mission in real time and "
+            f"streams MAVLink 2 to udp:127.0.0.1:{port}"
+        )
         print("demo: a propeller loss will be injected at a moment the ground station is not told")
         sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         imu: list[tuple[int, tuple[float, ...]]] = []
@@ -60,14 +79,16 @@ def run_demo(seed: int | None = None, port: int = 14560) -> int:
                     counts[kind] += 1
                     window[kind] += 1
                     if kind == "HIGHRES_IMU":
-                        imu.append((m.time_usec, (m.xgyro, m.ygyro, m.zgyro,
-                                                  m.xacc, m.yacc, m.zacc)))
+                        imu.append(
+                            (m.time_usec, (m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc))
+                        )
                     elif kind == "STATUSTEXT":
                         texts.append(m.text)
                 now = time.monotonic()
                 if now - tick >= 2.0:
-                    rates = ", ".join(f"{k} {v / (now - tick):.0f}/s"
-                                      for k, v in sorted(window.items()))
+                    rates = ", ".join(
+                        f"{k} {v / (now - tick):.0f}/s" for k, v in sorted(window.items())
+                    )
                     print(f"  gcs <- {rates}")
                     window.clear()
                     tick = now
@@ -84,12 +105,17 @@ def run_demo(seed: int | None = None, port: int = 14560) -> int:
     onset_usec = label["fault"]["onset_time_usec"]
     print()
     print("summary")
-    print(f"  fault injected : propeller loss {_motors_text(motors)} at vehicle time "
-          f"{onset_usec / 1e6:.3f} s (flight time {onset:.2f} s)")
+    print(
+        f"  fault injected : propeller loss {_motors_text(motors)} at vehicle time "
+        f"{onset_usec / 1e6:.3f} s (flight time {onset:.2f} s)"
+    )
     print(f"  vehicle        : {out.strip()}")
-    print(f"  ground station : received {sum(counts.values())} messages "
-          f"({', '.join(f'{k} {v}' for k, v in counts.most_common(6))})")
-    print(f"  fault reported : {'; '.join(texts) if texts else 'nothing: the autopilot streams IMU data but says nothing about the fault (fdid run is what will)'}")
+    print(
+        f"  ground station : received {sum(counts.values())} messages "
+        f"({', '.join(f'{k} {v}' for k, v in counts.most_common(6))})"
+    )
+    silent = "nothing: the autopilot streams IMU data but says nothing of the fault"
+    print(f"  fault reported : {'; '.join(texts) if texts else silent}")
     return 0
 
 
@@ -107,5 +133,7 @@ def _print_signature(imu: list[tuple[int, tuple[float, ...]]], label: dict) -> N
             continue
         g, a = near[0][:3], near[0][3:]
         mark = "  <- onset" if rel == 0 else ""
-        print(f"  {rel / 1000:+7.0f} ms {math.degrees(g[0]):8.1f} {math.degrees(g[1]):8.1f} "
-              f"{math.degrees(g[2]):8.1f}  {a[0]:8.2f} {a[1]:8.2f} {a[2]:8.2f}{mark}")
+        print(
+            f"  {rel / 1000:+7.0f} ms {math.degrees(g[0]):8.1f} {math.degrees(g[1]):8.1f} "
+            f"{math.degrees(g[2]):8.1f}  {a[0]:8.2f} {a[1]:8.2f} {a[2]:8.2f}{mark}"
+        )

@@ -1,4 +1,4 @@
-"""The simulator's named exceptions; the CLI turns each into a one-line error and a non-zero exit."""
+"""The simulator's named exceptions; the CLI turns each into a one-line error and exit 2."""
 
 
 class FirmwareSimError(Exception):

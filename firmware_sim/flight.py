@@ -328,7 +328,7 @@ class Flight:
         )
 
     def label(self, impact_s: float | None = None) -> dict[str, Any]:
-        """The flight's truth: fault, onset in vehicle time, mission, environment, seed, versions."""
+        """The flight's truth: fault, onset (vehicle time), mission, environment, seed, versions."""
         f = self.fault
         onset_usec = (
             None

@@ -1,8 +1,9 @@
 """IMU model: true specific force and body rate, plus magnetometer, turned into what a MEMS IMU
-reports: per-flight bias, white noise, rotor-speed-dependent vibration, range limits and quantisation.
+reports: per-flight bias, white noise, rotor-speed-dependent vibration, range limits and
+quantisation.
 
-Noise is drawn in blocks from the flight's own generator so a seed gives the same samples, and so the
-per-sample cost stays a few scalar operations (campaigns run at ≥ 50× real time).
+Noise is drawn in blocks from the flight's own generator so a seed gives the same samples, and so
+the per-sample cost stays a few scalar operations (campaigns run at ≥ 50× real time).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ ACCEL_LSB_MSS = 2.0 * ACCEL_RANGE_MSS / 65536.0  # 16-bit over ±16 g
 GYRO_LSB_RADS = 2.0 * GYRO_RANGE_RADS / 65536.0  # 16-bit over ±2000 °/s
 MAG_LSB_GAUSS = 1.0 / 1090.0  # HMC5883-class magnetometer at its default gain
 MAG_RANGE_GAUSS = 8.0
-# Earth's field at the bundled field (44.7 N, 93.1 W), NED, gauss: ~0.18 north, ~0.0 east, ~0.52 down
+# Earth's field at the bundled airfield (44.7 N, 93.1 W), NED, gauss
 EARTH_FIELD_NED_GAUSS = (0.180, -0.004, 0.520)
 _BLOCK = 1024
 

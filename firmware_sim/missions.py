@@ -8,6 +8,7 @@ ground, arms, takes off, flies and lands.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -72,7 +73,7 @@ class Mission:
             rates.append(yaw_rate)
             phases.append(phase)
 
-        total = int(round(self.duration_s * REF_HZ))
+        total = round(self.duration_s * REF_HZ)
         for cmd in self.commands:
             if len(pos) >= total:
                 break
@@ -82,7 +83,7 @@ class Mission:
                 phase = PHASES.index("ground")
             elif phase == PHASES.index("takeoff"):
                 phase = PHASES.index("mission")
-            steps = int(round(cmd.duration_s * REF_HZ)) if cmd.duration_s else 10**9
+            steps = round(cmd.duration_s * REF_HZ) if cmd.duration_s else 10**9
             target = cmd.target
             for _ in range(steps):
                 if len(pos) >= total:
@@ -130,8 +131,10 @@ class Mission:
             push(0.0)
         self._pos = pos
         self._vel = vel
-        acc = [tuple((b - a) * REF_HZ for a, b in zip(v0, v1, strict=True))
-               for v0, v1 in zip(vel[:-1], vel[1:], strict=True)]
+        acc = [
+            tuple((b - a) * REF_HZ for a, b in zip(v0, v1, strict=True))
+            for v0, v1 in itertools.pairwise(vel)
+        ]
         self._acc = [*acc, (0.0, 0.0, 0.0)]
         self._yaw = yaws
         self._rate = rates
@@ -143,8 +146,7 @@ class Mission:
 
     def setpoint(self, t_s: float) -> Setpoint:
         k = self._index(t_s)
-        return Setpoint(self._pos[k], self._vel[k], self._yaw[k], self._rate[k], None,
-                        self._acc[k])
+        return Setpoint(self._pos[k], self._vel[k], self._yaw[k], self._rate[k], None, self._acc[k])
 
     def phase(self, t_s: float) -> str:
         return PHASES[self._phase[self._index(t_s)]]

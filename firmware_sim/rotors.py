@@ -1,12 +1,13 @@
 """Rotor and motor model of the F450, built from JSBSim's bundled engine and propeller files.
 
 JSBSim's own thruster cannot lose its thrust at once (a cut motor spins down over ~50 ms) and has no
-rotor drag or yaw damping, so the four rotors are integrated here and their net force and moment are
-handed to JSBSim as external reactions (see ``aircraft/F450/NOTES.md``). The numbers come from the
-bundled ``DJI_E305`` brushless motor and ``DJI_9450`` propeller files, and the geometry (position and
-spin sense of each rotor) from the bundled ``Propulsion.xml``, read at start-up.
+rotor drag or yaw damping, so the four rotors are integrated here and their net force and moment
+are handed to JSBSim as external reactions (see ``aircraft/F450/NOTES.md``). The numbers come from
+the bundled ``DJI_E305`` brushless motor and ``DJI_9450`` propeller files, and the geometry
+(position and spin sense of each rotor) from the bundled ``Propulsion.xml``, read at start-up.
 
-Axes: body FRD (x forward, y right, z down), SI units. Motor ``i`` (0-based) is Quad-X motor ``i + 1``.
+Axes: body FRD (x forward, y right, z down), SI units. Motor ``i`` (0-based) is Quad-X motor
+``i + 1``.
 """
 
 from __future__ import annotations
@@ -168,7 +169,7 @@ class Rotors:
         air_body_ms: tuple[float, float, float],
         rate_body_rads: tuple[float, float, float],
     ) -> tuple[float, float, float, float, float, float]:
-        """Advance by ``dt``; return (fx, fy, fz, mx, my, mz) in N and N·m about the CG, body axes."""
+        """Advance by ``dt``; return (fx, fy, fz, mx, my, mz), N and N·m about the CG, body axes."""
         p = self.params
         g = self.geometry
         ke = self._ke
