@@ -22,6 +22,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be 0 or more")
+    return value
+
+
 def _positive(kind: type):
     def parse(text: str):
         try:
@@ -87,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KG",
         help="take-off mass, 0.98..1.82 kg (default 1.4)",
     )
-    fly.add_argument("--seed", type=int, default=0, help="seed of everything random (default 0)")
+    fly.add_argument(
+        "--seed", type=_non_negative_int, default=0, help="seed of everything random (default 0)"
+    )
     fly.add_argument(
         "--imu-hz",
         type=_positive(float),
@@ -121,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     camp.add_argument("--flights", type=_positive(int), required=True, metavar="N")
     camp.add_argument("--out", type=Path, required=True, metavar="DIR")
-    camp.add_argument("--seed", type=int, required=True, metavar="N")
+    camp.add_argument("--seed", type=_non_negative_int, required=True, metavar="N")
     camp.add_argument("--workers", type=_positive(int), metavar="N", help="default: all cores")
     camp.add_argument("--imu-hz", type=_positive(float), default=200.0, metavar="N")
     camp.add_argument(
@@ -138,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     demo = sub.add_parser("demo", help="fly a propeller loss over UDP and show what a GCS sees")
-    demo.add_argument("--seed", type=int, help="default: random")
+    demo.add_argument("--seed", type=_non_negative_int, help="default: random")
     demo.add_argument("--port", type=int, default=14560, help="loopback UDP port (default 14560)")
     return p
 
@@ -261,6 +273,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return handlers[args.command](args)
     except FirmwareSimError as exc:
+        print(f"firmware-sim: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # a file or folder that cannot be written, a port in use
         print(f"firmware-sim: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -37,6 +37,17 @@ class Environment:
     gust_max_ms: float = 0.0
     mass_kg: float = 1.4
 
+    def __post_init__(self) -> None:
+        if not 0 <= self.turbulence_severity < len(TURBULENCE_LEVELS):
+            raise ConfigError(
+                f"turbulence level {self.turbulence_severity}: expected 0..3 "
+                f"({', '.join(TURBULENCE_LEVELS)})"
+            )
+        if not 0.0 <= self.wind_speed_ms <= 30.0:
+            raise ConfigError(f"wind {self.wind_speed_ms} m/s: expected 0..30")
+        if not 0.5 <= self.mass_kg <= 3.0:
+            raise ConfigError(f"mass {self.mass_kg} kg: expected 0.98..1.82 (1.4 kg ±30 %)")
+
     def as_dict(self) -> dict:
         return asdict(self)
 

@@ -69,9 +69,10 @@ _INF = float("inf")
 TLOG_EPOCH_USEC = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z
 
 
-def default_intervals_us(imu_hz: float) -> dict[int, int]:
-    """Stream intervals at start-up: the IMU messages at the IMU rate, the rest at typical rates."""
-    imu_us = round(1e6 / imu_hz)
+def default_intervals_us(imu_hz: float) -> dict[int, float]:
+    """Stream intervals at start-up: the IMU messages at the IMU rate, the rest at typical rates.
+    Kept in exact (float) µs so a period like 3333.3 µs does not drift against the physics steps."""
+    imu_us = 1e6 / imu_hz
     return {
         HEARTBEAT: 1_000_000,
         SYS_STATUS: 500_000,
@@ -156,8 +157,8 @@ class Streamer:
         self.system_id = system_id
         self.sinks: list[Sink] = []
         self.defaults = default_intervals_us(imu_hz)
-        self.interval_us: dict[int, int] = dict(self.defaults)
-        self._min_interval_us = round(1e6 / max_hz)
+        self.interval_us: dict[int, float] = dict(self.defaults)
+        self._min_interval_us = 1e6 / max_hz
         self._next_due: dict[int, float] = dict.fromkeys(self.interval_us, 0.0)
         self._imu_next = 0.0
         self._tel_next = 0.0
@@ -200,11 +201,11 @@ class Streamer:
         elif interval_us < 0:
             value = -1
         else:
-            value = max(round(interval_us), self._min_interval_us)
+            value = max(float(interval_us), self._min_interval_us)
         self.interval_us[msg_id] = value
         self._next_due[msg_id] = now_usec
         self._refresh_next()
-        log.info("message %d interval now %d us", msg_id, value)
+        log.info("message %d interval now %.0f us", msg_id, value)
         return True
 
     # --- output --------------------------------------------------------------------------------
@@ -352,7 +353,7 @@ class Streamer:
                 msg_id = int(msg.param1)
                 if msg_id in self.interval_us:
                     reply = self._m.MAVLink_message_interval_message(
-                        msg_id, self.interval_us[msg_id]
+                        msg_id, round(self.interval_us[msg_id])
                     )
                     self._emit(t_usec, reply, reply.get_msgId())
                     self._ack(t_usec, msg, MAV_RESULT_ACCEPTED)
