@@ -162,7 +162,6 @@ class Flight:
         dt = 1.0 / hz
         af = Airframe(hz, env.mass_kg, self.turbulence_seed)
         mission = self.mission
-        sp0 = mission.setpoint(0.0)
         af.initialise(0.0 if mission.on_ground else -mission.start_pos[2], mission.start_yaw)
         af.set_turbulence(turbulence_w20_ms(env.turbulence_severity, env.wind_speed_ms))
         rotors, fc, imu0, imu1 = self.rotors, self.controller, self.imus[0], self.imus[1]
@@ -187,7 +186,6 @@ class Flight:
         telemetry_every = max(1, round(hz / 250))
         outer_every = max(1, round(hz / OUTER_LOOP_HZ))
         k = 0
-        del sp0
         # hot-loop bindings: this loop runs at the physics rate in every campaign flight
         af_step, af_state, set_loads = af.step, af.state, af.set_rotor_loads
         rotor_step, imu_due, send_imu = rotors.step, streamer.imu_due, streamer.send_imu

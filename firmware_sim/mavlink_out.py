@@ -83,6 +83,16 @@ def default_intervals_us(imu_hz: float) -> dict[int, float]:
     }
 
 
+def _imu_ints(sample: ImuSample) -> tuple[int, ...]:
+    """An IMU sample in the integer units of RAW_IMU/SCALED_IMU*: mG, mrad/s, mgauss."""
+    a, g, b = sample.accel_mss, sample.gyro_rads, sample.mag_gauss
+    return (
+        accel_to_mg(a[0]), accel_to_mg(a[1]), accel_to_mg(a[2]),
+        gyro_to_mrads(g[0]), gyro_to_mrads(g[1]), gyro_to_mrads(g[2]),
+        mag_to_mgauss(b[0]), mag_to_mgauss(b[1]), mag_to_mgauss(b[2]),
+    )  # fmt: skip
+
+
 class TlogWriter:
     """pymavlink's telemetry-log format: each message preceded by a big-endian uint64 of µs."""
 
@@ -229,17 +239,7 @@ class Streamer:
         temp_cdeg = round(imu0.temperature_degc * 100)
         raw, scaled = self.due(RAW_IMU, t_usec), self.due(SCALED_IMU, t_usec)
         if raw or scaled:
-            ints = (
-                accel_to_mg(a[0]),
-                accel_to_mg(a[1]),
-                accel_to_mg(a[2]),
-                gyro_to_mrads(g[0]),
-                gyro_to_mrads(g[1]),
-                gyro_to_mrads(g[2]),
-                mag_to_mgauss(b[0]),
-                mag_to_mgauss(b[1]),
-                mag_to_mgauss(b[2]),
-            )
+            ints = _imu_ints(imu0)
             if raw:
                 buf = fr(m.MAVLink_raw_imu_message, t_usec, *ints, 0, temp_cdeg)
                 self._write(t_usec, buf, RAW_IMU)
@@ -268,19 +268,10 @@ class Streamer:
             )
             self._write(t_usec, buf, HIGHRES_IMU)
         if self.due(SCALED_IMU2, t_usec):
-            a1, g1, b1 = imu1.accel_mss, imu1.gyro_rads, imu1.mag_gauss
             buf = fr(
                 m.MAVLink_scaled_imu2_message,
                 boot_ms,
-                accel_to_mg(a1[0]),
-                accel_to_mg(a1[1]),
-                accel_to_mg(a1[2]),
-                gyro_to_mrads(g1[0]),
-                gyro_to_mrads(g1[1]),
-                gyro_to_mrads(g1[2]),
-                mag_to_mgauss(b1[0]),
-                mag_to_mgauss(b1[1]),
-                mag_to_mgauss(b1[2]),
+                *_imu_ints(imu1),
                 round(imu1.temperature_degc * 100),
             )
             self._write(t_usec, buf, SCALED_IMU2)
