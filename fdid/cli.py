@@ -1,29 +1,68 @@
-"""``fdid``: the daemon and its tools. The daemon (``fdid run``, ``replay``) and the learning
-commands (``train``, ``eval``, ``export``) are being built (issues 3 and 4); this entry point never
-imports torch."""
+"""``fdid``: the daemon and its tools. Each sub-command lives in its own module and is imported only
+when chosen, so ``fdid run`` and ``fdid replay`` never import torch (only ``train`` and ``export``
+do)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import logging
 import sys
 
 from fdid import __version__
+from fdid.errors import FdidError
+
+# sub-command → module with ``add_arguments(parser)`` and ``run(args) -> int``
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("fdid.daemon.cli_run", "watch a live MAVLink link and alert on propeller faults"),
+    "replay": ("fdid.daemon.cli_replay", "run the daemon's pipeline over a recorded .tlog"),
+    "train": ("fdid.learn.cli_train", "train the detector and the classifier on campaigns"),
+    "export": ("fdid.learn.cli_export", "export a trained checkpoint as an ONNX model bundle"),
+    "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fdid",
-        description="On-board fault detection and identification for multirotors, over MAVLink. "
-        "Commands arrive with the daemon and learning issues; for now see firmware-sim.",
+        description="On-board fault detection and identification for multirotors, over MAVLink: "
+        "detects a broken propeller or motor from the IMU stream and names it.",
     )
     p.add_argument("--version", action="version", version=f"fdid {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        sp = sub.add_parser(name, help=help_text, description=help_text)
+        if name == command:  # only the chosen command's module is imported
+            importlib.import_module(module).add_arguments(sp)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    build_parser().print_help()
-    return 0
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = next((a for a in argv if a in COMMANDS), None)
+    try:
+        parser = build_parser(command)
+    except FdidError as e:  # e.g. the training extra is not installed
+        print(f"fdid: error: {e}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return int(importlib.import_module(COMMANDS[args.command][0]).run(args) or 0)
+    except FdidError as e:
+        print(f"fdid {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fdid {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,147 @@
+"""The model bundle: two ONNX files and ``manifest.json`` (channels, rate, window, stride,
+normalisation, Mahalanobis mean and inverse covariance, threshold and debounce, classes, training
+data seed and command, sha256 of each file). Loading verifies all of it, so a corrupt or
+mismatched bundle is a clear error, never a wrong answer."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdid.classes import FaultClass, parse_class
+from fdid.decision import DecisionConfig
+from fdid.errors import BundleError
+from fdid.scoring import Mahalanobis
+from fdid.windows import Normaliser, channel_indices
+
+MANIFEST = "manifest.json"
+FORMAT = "fdid-bundle/1"
+DETECTOR, CLASSIFIER = "detector.onnx", "classifier.onnx"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class Bundle:
+    """A loaded, verified bundle with its ONNX Runtime sessions."""
+
+    path: Path
+    manifest: dict[str, Any]
+    rate_hz: float
+    window: int
+    stride: int
+    channels: list[int]
+    normaliser: Normaliser
+    scorer: Mahalanobis
+    threshold: float
+    decision: DecisionConfig
+    classes: tuple[FaultClass, ...]
+    detector: Any  # onnxruntime.InferenceSession
+    classifier: Any
+
+    def errors(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised float32 windows → (B, D) error vectors."""
+        return self.detector.run(None, {"x": windows})[0]
+
+    def scores(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B,) anomaly scores."""
+        return self.scorer.score(self.errors(windows))
+
+    def probabilities(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B, n_classes) class probabilities."""
+        return self.classifier.run(None, {"x": windows})[0]
+
+
+def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
+    """Read and verify a bundle folder; raises :class:`BundleError` saying what is wrong."""
+    d = Path(path)
+    mpath = d / MANIFEST
+    if not mpath.is_file():
+        raise BundleError(f"{d}: no model bundle here ({MANIFEST} missing)")
+    try:
+        m = json.loads(mpath.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise BundleError(f"{mpath}: unreadable manifest ({e})") from None
+    if m.get("format") != FORMAT:
+        raise BundleError(f"{mpath}: format {m.get('format')!r}, expected {FORMAT!r}")
+    try:
+        for name, digest in m["files"].items():
+            f = d / name
+            if not f.is_file():
+                raise BundleError(f"{d}: bundle file {name} is missing")
+            if sha256_file(f) != digest:
+                raise BundleError(f"{f}: sha256 mismatch: the file is corrupt or was replaced")
+        inp = m["input"]
+        channels = channel_indices(inp["channels"])
+        window, stride, rate = int(inp["window"]), int(inp["stride"]), float(inp["rate_hz"])
+        norm = Normaliser.from_dict(m["normalisation"])
+        det = m["detector"]
+        mean = np.asarray(det["mahalanobis_mean"], np.float64)
+        inv_cov = np.asarray(det["mahalanobis_inv_cov"], np.float64)
+        known = {f.name for f in fields(DecisionConfig)}
+        decision = DecisionConfig(**{k: v for k, v in m["decision"].items() if k in known})
+        classes = tuple(parse_class(c) for c in m["classifier"]["classes"])
+        threshold = float(det["threshold"])
+    except BundleError:
+        raise
+    except (KeyError, TypeError, ValueError) as e:
+        raise BundleError(f"{mpath}: incomplete or invalid manifest ({e!r})") from None
+    c = len(channels)
+    if norm.mean.shape != (c,) or norm.std.shape != (c,):
+        raise BundleError(f"{mpath}: normalisation has the wrong number of channels")
+    if inv_cov.shape != (len(mean), len(mean)):
+        raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
+    detector = _session(d / m["detector"]["file"], threads)
+    classifier = _session(d / m["classifier"]["file"], threads)
+    probe = np.zeros((1, window, c), np.float32)
+    try:
+        e = detector.run(None, {"x": probe})[0]
+        p = classifier.run(None, {"x": probe})[0]
+    except Exception as ex:
+        raise BundleError(f"{d}: the models do not accept ({window}, {c}) windows: {ex}") from None
+    if e.shape != (1, len(mean)):
+        raise BundleError(f"{d}: detector gives {e.shape[1:]} errors, manifest says {len(mean)}")
+    if p.shape != (1, len(classes)):
+        raise BundleError(
+            f"{d}: classifier gives {p.shape[1:]} classes, manifest lists {len(classes)}"
+        )
+    return Bundle(
+        d,
+        m,
+        rate,
+        window,
+        stride,
+        channels,
+        norm,
+        Mahalanobis.from_params(mean, inv_cov),
+        threshold,
+        decision,
+        classes,
+        detector,
+        classifier,
+    )
+
+
+def _session(path: Path, threads: int) -> Any:
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = max(1, threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    except Exception as e:
+        raise BundleError(f"{path}: not a loadable ONNX model ({str(e).splitlines()[0]})") from None

@@ -1,0 +1,202 @@
+"""Campaign recordings as per-flight arrays, through the daemon's own decoding and resampling.
+
+A campaign folder holds ``flight_*.tlog`` with a ``flight_*.json`` label each (firmware-sim's
+``fdid-flight-label/1``). Decoded, resampled flights are cached in ``DIR/.fdid-cache/`` keyed by
+the decoding settings and each tlog's size and mtime, so a second run does not re-parse.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdid.classes import FaultClass, class_of_label
+from fdid.errors import DataError
+from fdid.resample import resample_array
+from fdid.tlog import read_imu
+from fdid.windows import sliding_windows, window_end_index
+
+log = logging.getLogger(__name__)
+CACHE_DIR = ".fdid-cache"
+CACHE_VERSION = 1
+WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
+
+
+@dataclass
+class FlightData:
+    """One recorded flight resampled to the model rate: (M,) µs, (M, 9) SI, (M,) segment."""
+
+    name: str
+    campaign: str
+    label: dict[str, Any]
+    time_usec: np.ndarray
+    values: np.ndarray
+    segment: np.ndarray
+
+    @property
+    def fault_class(self) -> FaultClass:
+        return class_of_label(self.label["fault"])
+
+    @property
+    def onset_usec(self) -> int | None:
+        return self.label["fault"].get("onset_time_usec")
+
+    @property
+    def impact_usec(self) -> int | None:
+        s = self.label.get("impact_s")
+        return None if s is None else int(self.label["boot_time_usec"] + s * 1e6)
+
+    @property
+    def thrust_factor(self) -> float:
+        return float(self.label["fault"].get("thrust_factor", 1.0))
+
+    @property
+    def duration_s(self) -> float:
+        return float((self.time_usec[-1] - self.time_usec[0]) / 1e6) if len(self.time_usec) else 0.0
+
+    def normal_duration_s(self) -> float:
+        """Seconds of normal flight (before any onset), after the warm-up."""
+        if len(self.time_usec) == 0:
+            return 0.0
+        end = (
+            self.time_usec[-1]
+            if self.onset_usec is None
+            else min(self.onset_usec, self.time_usec[-1])
+        )
+        return max(0.0, (end - self.time_usec[0]) / 1e6 - WARMUP_S)
+
+    def windows(
+        self, window: int, stride: int, channels: list[int]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(N, window, C) raw windows not crossing a restart or the warm-up; (N,) end µs."""
+        xs, ts = [], []
+        t0 = self.time_usec[0] + WARMUP_S * 1e6 if len(self.time_usec) else 0
+        for seg in np.unique(self.segment):
+            idx = np.flatnonzero(self.segment == seg)
+            x = self.values[idx][:, channels]
+            end = window_end_index(len(idx), window, stride)
+            w = sliding_windows(x, window, stride)
+            t_end = self.time_usec[idx][end]
+            keep = self.time_usec[idx][end - window + 1] >= t0
+            xs.append(w[keep])
+            ts.append(t_end[keep])
+        if not xs:
+            return np.zeros((0, window, len(channels)), np.float64), np.zeros(0, np.int64)
+        return np.concatenate(xs), np.concatenate(ts)
+
+
+def _cache_key(source: str, rate_hz: float, tlog: Path) -> str:
+    st = tlog.stat()
+    raw = f"{CACHE_VERSION}|{source}|{rate_hz:.6f}|{st.st_size}|{st.st_mtime_ns}"
+    return hashlib.sha256(raw.encode()).hexdigest()[:16]
+
+
+def _decode_one(args: tuple[str, str, float]) -> str:
+    """Decode one tlog into the cache (worker process); returns the cache file path."""
+    tlog_s, source, rate_hz = args
+    tlog = Path(tlog_s)
+    cache = tlog.parent / CACHE_DIR / f"{tlog.stem}.{_cache_key(source, rate_hz, tlog)}.npz"
+    if cache.exists():
+        return str(cache)
+    series = read_imu(tlog, source)
+    t, v, seg = resample_array(series.time_usec, series.values, rate_hz)
+    cache.parent.mkdir(exist_ok=True)
+    tmp = cache.with_suffix(f".tmp{os.getpid()}.npz")
+    np.savez(tmp, time_usec=t, values=v.astype(np.float32), segment=seg)
+    os.replace(tmp, cache)
+    return str(cache)
+
+
+def list_flights(directory: str | Path) -> list[tuple[Path, Path]]:
+    """(tlog, label) pairs of a campaign folder, sorted; a tlog without its label is an error."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise DataError(f"{d}: not a campaign folder")
+    pairs = []
+    for tlog in sorted(d.glob("*.tlog")):
+        label = tlog.with_suffix(".json")
+        if not label.exists():
+            raise DataError(f"{tlog}: no label file {label.name} beside it")
+        pairs.append((tlog, label))
+    if not pairs:
+        raise DataError(f"{d}: no .tlog recordings")
+    return pairs
+
+
+def load_campaign(
+    directory: str | Path,
+    rate_hz: float,
+    source: str = "auto",
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[FlightData]:
+    """Every flight of a campaign, decoded (in parallel, cached) and resampled to ``rate_hz``."""
+    pairs = list_flights(directory)
+    d = Path(directory)
+    jobs = [(str(t), source, float(rate_hz)) for t, _ in pairs]
+    workers = workers or os.cpu_count() or 1
+    todo = [j for j in jobs if not _cached(j)]
+    if todo and progress:
+        log.info("%s: decoding %d of %d recordings (%d workers)", d, len(todo), len(jobs), workers)
+    if len(todo) > 4 and workers > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            list(ex.map(_decode_one, todo, chunksize=4))
+    else:
+        for j in todo:
+            _decode_one(j)
+    campaign = _campaign_id(d)
+    flights = []
+    for (tlog, label_path), job in zip(pairs, jobs, strict=True):
+        z = np.load(_decode_one(job))
+        try:
+            label = json.loads(label_path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise DataError(f"{label_path}: unreadable label ({e})") from None
+        flights.append(
+            FlightData(tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"])
+        )
+    return flights
+
+
+def _cached(job: tuple[str, str, float]) -> bool:
+    tlog = Path(job[0])
+    return (
+        tlog.parent / CACHE_DIR / f"{tlog.stem}.{_cache_key(job[1], job[2], tlog)}.npz"
+    ).exists()
+
+
+def _campaign_id(d: Path) -> str:
+    """``seed=N`` of the campaign manifest when there is one, else the folder name."""
+    try:
+        spec = json.loads((d / "campaign.json").read_text())["spec"]
+        return f"seed={spec['seed']}"
+    except (OSError, KeyError, json.JSONDecodeError):
+        return d.name
+
+
+def split_flights(
+    flights: list[FlightData], val_fraction: float, seed: int
+) -> tuple[list[FlightData], list[FlightData]]:
+    """Split by flight (never by window), stratified by fault class, reproducibly for a seed."""
+    rng = np.random.default_rng(seed)
+    by_class: dict[str, list[FlightData]] = {}
+    for f in flights:
+        by_class.setdefault(f.fault_class.name, []).append(f)
+    train, val = [], []
+    for name in sorted(by_class):
+        group = by_class[name]
+        order = rng.permutation(len(group))
+        n_val = round(val_fraction * len(group))
+        if len(group) >= 2 and n_val == 0 and val_fraction > 0:
+            n_val = 1
+        for rank, i in enumerate(order):
+            (val if rank < n_val else train).append(group[i])
+    return train, val

@@ -1,0 +1,127 @@
+"""The training recipe: one dataclass tree with defaults in code, overridable from a YAML file.
+The checkpoint and the exported bundle carry the recipe that made them."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fdid.decision import DecisionConfig
+from fdid.errors import ConfigError
+from fdid.learn.models import AutoEncConfig, ConvFront, DclnnConfig
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    rate_hz: float = 100.0
+    window: int = 25
+    stride: int = 2  # samples between windows in the daemon (20 ms at 100 Hz)
+    channels: tuple[str, ...] = ("accel", "gyro")
+    source: str = "auto"
+    val_fraction: float = 0.15
+    detector_stride: int = 4  # subsampling of normal windows for autoencoder training
+    max_normal_windows: int = 60000
+    classify_after_s: float = 0.6  # classifier windows end within this long after onset
+    partial_max_factor: float = 0.7  # partial losses milder than this are not a class example
+    none_share: float = 0.15  # share of "no fault" windows in the classifier's training set
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    epochs: int = 12
+    batch: int = 256
+    lr: float = 2e-3
+    weight_decay: float = 1e-5
+    patience: int = 4
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    seed: int = 0
+    threads: int = 2
+    data: DataConfig = field(default_factory=DataConfig)
+    autoenc: AutoEncConfig = field(default_factory=AutoEncConfig)
+    dclnn: DclnnConfig = field(default_factory=lambda: DclnnConfig(lstm_units=64))
+    optim_autoenc: OptimConfig = field(default_factory=OptimConfig)
+    optim_dclnn: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
+    decision: DecisionConfig = field(default_factory=DecisionConfig)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
+    """Build dataclass ``cls`` from a mapping; unknown keys and wrong types are ConfigErrors."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'}: expected a mapping")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    defaults = cls()
+    for key, value in data.items():
+        name = f"{where}.{key}" if where else key
+        if key not in fields:
+            raise ConfigError(f"unknown config key {name!r}")
+        current = getattr(defaults, key)
+        if dataclasses.is_dataclass(current):
+            kwargs[key] = from_dict(type(current), value, name)
+        elif isinstance(current, tuple):
+            if not isinstance(value, list | tuple):
+                raise ConfigError(f"config key {name!r}: expected a list")
+            kwargs[key] = tuple(value)
+        elif isinstance(current, bool) or isinstance(value, bool):
+            if not isinstance(value, bool) or not isinstance(current, bool):
+                raise ConfigError(f"config key {name!r}: expected {type(current).__name__}")
+            kwargs[key] = value
+        elif isinstance(current, int | float) and isinstance(value, int | float):
+            if isinstance(current, int) and not isinstance(value, int):
+                raise ConfigError(f"config key {name!r}: expected an integer")
+            kwargs[key] = type(current)(value)
+        elif isinstance(current, str) and isinstance(value, str):
+            kwargs[key] = value
+        else:
+            raise ConfigError(f"config key {name!r}: expected {type(current).__name__}")
+    return cls(**kwargs)
+
+
+def load_config(path: str | Path | None) -> TrainConfig:
+    """Defaults, overridden by a YAML file when given; model shapes follow the data config."""
+    cfg = TrainConfig()
+    if path is not None:
+        try:
+            raw = yaml.safe_load(Path(path).read_text()) or {}
+        except OSError as e:
+            raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        cfg = from_dict(TrainConfig, raw)
+    return consistent(cfg)
+
+
+def consistent(cfg: TrainConfig) -> TrainConfig:
+    """Make the networks' input shapes agree with the data config."""
+    from fdid.windows import channel_indices
+
+    try:
+        n_ch = len(channel_indices(cfg.data.channels))
+    except ValueError as e:
+        raise ConfigError(f"data.channels: {e}") from None
+    if cfg.data.window < 8 or cfg.data.stride < 1:
+        raise ConfigError("data.window must be ≥ 8 and data.stride ≥ 1")
+    if not 0 < cfg.data.rate_hz <= 1000:
+        raise ConfigError("data.rate_hz must be in (0, 1000]")
+    if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:
+        raise ConfigError("decision: need 1 ≤ debounce_n ≤ debounce_m")
+    if not 0 < cfg.autoenc.tail <= cfg.data.window:
+        raise ConfigError("autoenc.tail must be in 1..window")
+    return dataclasses.replace(
+        cfg,
+        autoenc=dataclasses.replace(cfg.autoenc, channels=n_ch, window=cfg.data.window),
+        dclnn=dataclasses.replace(cfg.dclnn, channels=n_ch, window=cfg.data.window),
+    )
+
+
+__all__ = ["ConvFront", "DataConfig", "DecisionConfig", "OptimConfig", "TrainConfig", "load_config"]

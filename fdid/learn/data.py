@@ -1,0 +1,79 @@
+"""Training sets from campaign flights: normal windows for the detector, labelled transition
+windows for the classifier. Splits are by flight; window labels follow vehicle time."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdid.classes import DEFAULT_CLASSES, FaultClass
+from fdid.dataset import FlightData
+from fdid.learn.config import DataConfig
+from fdid.windows import channel_indices
+
+CLASSIFY_FROM_S = 0.02  # windows ending this soon after onset hold almost no fault yet
+
+
+def normal_windows(
+    flights: list[FlightData], cfg: DataConfig, stride: int
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Normal windows (before any onset): all of them (N, W, C) and per flight."""
+    ch = channel_indices(cfg.channels)
+    per_flight = []
+    for f in flights:
+        x, t = f.windows(cfg.window, stride, ch)
+        if f.onset_usec is not None:
+            x = x[t < f.onset_usec]
+        per_flight.append(x)
+    c = len(ch)
+    allw = np.concatenate(per_flight) if per_flight else np.zeros((0, cfg.window, c))
+    return allw, per_flight
+
+
+@dataclass
+class ClassifierSet:
+    x: np.ndarray  # (N, W, C) raw windows
+    y: np.ndarray  # (N,) class index
+    delay_s: np.ndarray  # (N,) window end minus onset (0 for "none")
+
+
+def classifier_windows(
+    flights: list[FlightData],
+    cfg: DataConfig,
+    rng: np.random.Generator,
+    classes: tuple[FaultClass, ...] = DEFAULT_CLASSES,
+) -> ClassifierSet:
+    """Windows ending from onset + 20 ms to onset + ``classify_after_s`` (before impact), at
+    stride 1, labelled with the flight's class; plus a share of normal windows as "none"."""
+    ch = channel_indices(cfg.channels)
+    index = {c: i for i, c in enumerate(classes)}
+    xs, ys, ds = [], [], []
+    for f in flights:
+        cls = f.fault_class
+        if cls.kind == "none" or f.onset_usec is None:
+            continue
+        if cls.kind == "partial" and f.thrust_factor > cfg.partial_max_factor:
+            continue
+        x, t = f.windows(cfg.window, 1, ch)
+        lo = f.onset_usec + CLASSIFY_FROM_S * 1e6
+        hi = f.onset_usec + cfg.classify_after_s * 1e6
+        if f.impact_usec is not None:
+            hi = min(hi, f.impact_usec)
+        keep = (t >= lo) & (t <= hi)
+        xs.append(x[keep])
+        ys.append(np.full(int(keep.sum()), index[cls]))
+        ds.append((t[keep] - f.onset_usec) / 1e6)
+    n_fault = sum(len(y) for y in ys)
+    normal, _ = normal_windows(flights, cfg, cfg.detector_stride)
+    n_none = round(cfg.none_share / max(1e-9, 1 - cfg.none_share) * n_fault)
+    if len(normal) and n_none:
+        pick = rng.choice(len(normal), size=min(n_none, len(normal)), replace=False)
+        xs.append(normal[np.sort(pick)])
+        ys.append(np.full(len(pick), index[FaultClass("none")]))
+        ds.append(np.zeros(len(pick)))
+    if not xs:
+        return ClassifierSet(np.zeros((0, cfg.window, len(ch))), np.zeros(0, np.int64), np.zeros(0))
+    return ClassifierSet(
+        np.concatenate(xs), np.concatenate(ys).astype(np.int64), np.concatenate(ds)
+    )

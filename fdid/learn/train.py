@@ -1,0 +1,226 @@
+"""The training loop for both networks, then the Mahalanobis fit and the threshold choice on
+validation normal flights. Deterministic for a seed (fixed threads, seeded permutations)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from fdid.classes import DEFAULT_CLASSES
+from fdid.dataset import FlightData, split_flights
+from fdid.learn.config import OptimConfig, TrainConfig
+from fdid.learn.data import classifier_windows, normal_windows
+from fdid.learn.models import AutoEnc, Dclnn
+from fdid.scoring import Mahalanobis, debounced, select_threshold
+from fdid.windows import Normaliser
+
+log = logging.getLogger(__name__)
+
+
+def seed_everything(seed: int, threads: int) -> None:
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(1, threads))
+    torch.use_deterministic_algorithms(True)
+
+
+def _batches(n: int, batch: int, gen: torch.Generator):
+    order = torch.randperm(n, generator=gen)
+    for i in range(0, n, batch):
+        yield order[i : i + batch]
+
+
+def _fit(
+    name: str,
+    model: nn.Module,
+    loss_fn,
+    x_train: torch.Tensor,
+    y_train: torch.Tensor | None,
+    x_val: torch.Tensor,
+    y_val: torch.Tensor | None,
+    opt_cfg: OptimConfig,
+    seed: int,
+    metric=None,
+) -> list[dict]:
+    """Adam with early stopping on validation loss; keeps the best weights."""
+    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(model.parameters(), lr=opt_cfg.lr, weight_decay=opt_cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, opt_cfg.epochs))
+    best, best_state, bad, history = float("inf"), None, 0, []
+    for epoch in range(1, opt_cfg.epochs + 1):
+        t0 = time.monotonic()
+        model.train()
+        total, count = 0.0, 0
+        for idx in _batches(len(x_train), opt_cfg.batch, gen):
+            xb = x_train[idx]
+            out = model(xb)
+            loss = loss_fn(out, xb if y_train is None else y_train[idx])
+            opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            opt.step()
+            total += float(loss) * len(idx)
+            count += len(idx)
+        sched.step()
+        model.eval()
+        with torch.no_grad():
+            vl, vm, n = 0.0, 0.0, 0
+            for i in range(0, len(x_val), 2048):
+                xb = x_val[i : i + 2048]
+                out = model(xb)
+                target = xb if y_val is None else y_val[i : i + 2048]
+                vl += float(loss_fn(out, target)) * len(xb)
+                if metric is not None:
+                    vm += float(metric(out, target)) * len(xb)
+                n += len(xb)
+        val = vl / max(1, n)
+        row = {
+            "epoch": epoch,
+            "train_loss": total / max(1, count),
+            "val_loss": val,
+            "seconds": round(time.monotonic() - t0, 1),
+        }
+        if metric is not None:
+            row["val_accuracy"] = vm / max(1, n)
+        history.append(row)
+        extra = f" val_acc {row['val_accuracy']:.4f}" if metric is not None else ""
+        log.info(
+            "%s epoch %d/%d: train %.5f val %.5f%s (%.1f s)",
+            name,
+            epoch,
+            opt_cfg.epochs,
+            row["train_loss"],
+            val,
+            extra,
+            row["seconds"],
+        )
+        if val < best - 1e-6:
+            best, bad = val, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            bad += 1
+            if bad >= opt_cfg.patience:
+                log.info("%s: no improvement for %d epochs, stopping", name, bad)
+                break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return history
+
+
+def _errors(ae: AutoEnc, x: np.ndarray) -> np.ndarray:
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(x), 4096):
+            out.append(ae.error_vector(torch.from_numpy(x[i : i + 4096])).numpy())
+    return np.concatenate(out) if out else np.zeros((0, 2 * ae.cfg.channels))
+
+
+@dataclass
+class TrainResult:
+    autoenc: AutoEnc
+    dclnn: Dclnn
+    state: dict
+
+
+def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
+    """Both networks, the Mahalanobis model and the threshold, from campaign flights."""
+    seed_everything(cfg.seed, cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    dc = cfg.data
+    train_f, val_f = split_flights(flights, dc.val_fraction, cfg.seed)
+    log.info("flights: %d train, %d validation", len(train_f), len(val_f))
+    # --- detector ----------------------------------------------------------------------------
+    xn, _ = normal_windows(train_f, dc, dc.detector_stride)
+    if len(xn) > dc.max_normal_windows:
+        xn = xn[np.sort(rng.choice(len(xn), dc.max_normal_windows, replace=False))]
+    xv, _ = normal_windows(val_f, dc, dc.detector_stride * 2)
+    if len(xn) < 100 or len(xv) < 10:
+        from fdid.errors import DataError
+
+        raise DataError(f"too little normal flight to train on ({len(xn)} windows)")
+    norm = Normaliser.fit(xn)
+    xn_t = torch.from_numpy(norm.apply(xn))
+    xv_t = torch.from_numpy(norm.apply(xv))
+    log.info("detector: %d training and %d validation normal windows", len(xn), len(xv))
+    ae = AutoEnc(cfg.autoenc)
+    ae_hist = _fit("autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.seed)
+    maha = Mahalanobis().fit(_errors(ae, xn_t.numpy()))
+    # --- threshold on validation normal flights, at the daemon's stride ----------------------
+    _, per_flight = normal_windows(val_f, dc, dc.stride)
+    d = cfg.decision
+    deb = [
+        debounced(maha.score(_errors(ae, norm.apply(x))), d.debounce_n, d.debounce_m)
+        for x in per_flight
+        if len(x)
+    ]
+    hours = sum(f.normal_duration_s() for f in val_f) / 3600.0
+    choice = select_threshold(deb, hours, d.target_false_alarms_per_hour)
+    log.info(
+        "threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
+        choice.threshold,
+        choice.empirical,
+        choice.extrapolated,
+        hours,
+    )
+    # --- classifier --------------------------------------------------------------------------
+    ct = classifier_windows(train_f, dc, rng)
+    cv = classifier_windows(val_f, dc, rng)
+    counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
+    log.info(
+        "classifier: %d training windows, %d validation; per class %s",
+        len(ct.y),
+        len(cv.y),
+        counts.tolist(),
+    )
+    weights = torch.tensor(
+        np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / len(counts), 0.0),
+        dtype=torch.float32,
+    )
+    net = Dclnn(cfg.dclnn)
+
+    def accuracy(out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return (out.argmax(dim=1) == y).float().mean()
+
+    cl_hist = _fit(
+        "dclnn",
+        net,
+        nn.CrossEntropyLoss(weight=weights),
+        torch.from_numpy(norm.apply(ct.x)),
+        torch.from_numpy(ct.y),
+        torch.from_numpy(norm.apply(cv.x)),
+        torch.from_numpy(cv.y),
+        cfg.optim_dclnn,
+        cfg.seed + 1,
+        metric=accuracy,
+    )
+    state = {
+        "normalisation": norm.as_dict(),
+        "mahalanobis_mean": maha.mean_.tolist(),
+        "mahalanobis_inv_cov": maha.inv_cov_.tolist(),
+        "threshold": choice.threshold,
+        "threshold_choice": choice.__dict__,
+        "classes": [c.name for c in DEFAULT_CLASSES],
+        "history": {"autoenc": ae_hist, "dclnn": cl_hist},
+        "flights": {
+            "train": sorted(f"{f.campaign}/{f.name}" for f in train_f),
+            "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
+        },
+    }
+    return TrainResult(ae, net, state)
+
+
+def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict) -> None:
+    """``config.json``, ``state.json`` (normalisation, Mahalanobis, threshold, classes, history,
+    flights) and the two state dicts."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(cfg.as_dict(), indent=2))
+    (out / "state.json").write_text(json.dumps({**result.state, "meta": meta}, indent=1))
+    torch.save(result.autoenc.state_dict(), out / "autoenc.pt")
+    torch.save(result.dclnn.state_dict(), out / "dclnn.pt")

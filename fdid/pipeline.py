@@ -1,0 +1,99 @@
+"""The daemon's pipeline, sample by sample: resample → ring buffer → normalise → ONNX detector every
+stride → Mahalanobis score → debounced threshold → classifier on trigger → decision → events.
+
+``fdid run`` and ``fdid replay`` push live or recorded samples through it; ``fdid eval`` uses the
+same bundle, windows and :class:`~fdid.decision.Decider` in batch.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdid.bundle import Bundle
+from fdid.decision import Decider
+from fdid.events import Event
+from fdid.imu import ImuSample
+from fdid.resample import Resampler
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Runtime knobs that are not the model's: gap tolerance of the resampler."""
+
+    max_gap_s: float = 0.1
+
+
+class Pipeline:
+    """Push :class:`ImuSample` objects in; get :class:`Event` objects out (``wall_time`` unset)."""
+
+    def __init__(self, bundle: Bundle, config: PipelineConfig | None = None) -> None:
+        self.bundle = bundle
+        self.config = config or PipelineConfig()
+        self._channels = np.asarray(bundle.channels)
+        self._mean = bundle.normaliser.mean
+        self._std = bundle.normaliser.std
+        self.stats: dict[str, int] = {"samples": 0, "grid": 0, "windows": 0, "classified": 0}
+        self.reset()
+
+    @property
+    def rate_hz(self) -> float:
+        return self.bundle.rate_hz
+
+    @property
+    def state(self) -> str:
+        """``filling`` until the first window, then the decider's state."""
+        if self._since_window < 0:
+            return "filling"
+        return self.decider.state
+
+    @property
+    def last_score(self) -> float | None:
+        return self._last_score
+
+    def reset(self) -> None:
+        """Forget everything (vehicle reboot, landing, a new flight)."""
+        b = self.bundle
+        self.resampler = Resampler(b.rate_hz, self.config.max_gap_s)
+        self.decider = Decider(b.threshold, b.classes, b.decision)
+        self._buf: deque[np.ndarray] = deque(maxlen=b.window)
+        self._generation = self.resampler.generation
+        self._since_window = -1
+        self._last_score: float | None = None
+
+    def push(self, sample: ImuSample) -> list[Event]:
+        self.stats["samples"] += 1
+        values = np.asarray(sample.values(), np.float64)[self._channels]
+        grid = self.resampler.push(sample.time_usec, values)
+        if self.resampler.generation != self._generation:  # a gap or reboot: refill the window
+            self._generation = self.resampler.generation
+            self._buf.clear()
+            self._since_window = -1
+        events: list[Event] = []
+        b = self.bundle
+        for t_usec, v in grid:
+            self.stats["grid"] += 1
+            self._buf.append((v - self._mean) / self._std)
+            if len(self._buf) < b.window:
+                continue
+            if self._since_window >= 0 and self._since_window + 1 < b.stride:
+                self._since_window += 1
+                continue
+            self._since_window = 0
+            events.extend(self._window(t_usec))
+        return events
+
+    def _window(self, t_usec: int) -> list[Event]:
+        b = self.bundle
+        x = np.asarray(self._buf, np.float32)[None]
+        score = float(b.scores(x)[0])
+        self._last_score = score
+        self.stats["windows"] += 1
+
+        def classify() -> np.ndarray:
+            self.stats["classified"] += 1
+            return b.probabilities(x)[0]
+
+        return self.decider.step(t_usec, score, classify)

@@ -1,0 +1,112 @@
+"""Reading IMU samples out of a ``.tlog`` (pymavlink's format: an 8-byte big-endian µs wall-clock
+stamp before each MAVLink frame).
+
+Frames are located by their headers and only the chosen IMU message is handed to pymavlink's own
+decoder (with its CRC check), which is several times faster than parsing every message and gives
+the same message objects the live link gives; :func:`fdid.imu.decode_imu` does the rest.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fdid import mav
+from fdid.errors import DataError
+from fdid.imu import IMU_MSG_IDS, IMU_SOURCES, ImuDecodeError, decode_imu
+
+log = logging.getLogger(__name__)
+_STAMP = 8
+_V2, _V1 = 0xFD, 0xFE
+
+
+@dataclass
+class ImuSeries:
+    """The IMU samples of one source in a recording: (N,) vehicle µs and (N, 9) SI channels."""
+
+    source: str
+    time_usec: np.ndarray
+    values: np.ndarray
+    system_id: int
+    rejected: int = 0
+
+
+def scan_frames(data: bytes) -> list[tuple[int, int, int]]:
+    """(msgid, start, end) of every MAVLink frame after a tlog stamp, in file order."""
+    out: list[tuple[int, int, int]] = []
+    i, n = 0, len(data)
+    while i + _STAMP + 8 <= n:
+        j = i + _STAMP
+        magic = data[j]
+        if magic == _V2:
+            length = data[j + 1]
+            sig = 13 if data[j + 2] & 0x01 else 0
+            end = j + 12 + length + sig
+            msgid = data[j + 7] | (data[j + 8] << 8) | (data[j + 9] << 16)
+        elif magic == _V1:
+            length = data[j + 1]
+            end = j + 8 + length
+            msgid = data[j + 5]
+        else:  # lost sync: step a byte and look again
+            i += 1
+            continue
+        if end > n:
+            break
+        out.append((msgid, j, end))
+        i = end
+    return out
+
+
+def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
+    """The IMU samples of ``source`` (or the best one present, for ``auto``) from a tlog."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise DataError(f"{p}: cannot read ({e.strerror})") from None
+    frames = scan_frames(data)
+    counts = Counter(f[0] for f in frames)
+    if source == "auto":
+        present = [s for s in IMU_SOURCES if counts.get(IMU_MSG_IDS[s], 0)]
+        if not present:
+            raise DataError(f"{p}: no IMU messages ({', '.join(IMU_SOURCES)})")
+        source = present[0]
+    elif source not in IMU_MSG_IDS:
+        raise DataError(
+            f"unknown IMU source {source!r}: choose from auto, {', '.join(IMU_SOURCES)}"
+        )
+    want = IMU_MSG_IDS[source]
+    parser = mav.common().MAVLink(None)
+    parser.robust_parsing = True
+    times: list[int] = []
+    rows: list[tuple[float, ...]] = []
+    sysids: Counter[int] = Counter()
+    rejected = 0
+    for msgid, start, end in frames:
+        if msgid != want:
+            continue
+        try:
+            msg = parser.decode(bytearray(data[start:end]))
+            sample = decode_imu(msg)
+        except (ImuDecodeError, Exception) as e:
+            rejected += 1
+            log.debug("%s: rejected frame at %d: %s", p, start, e)
+            continue
+        if sample is None:
+            continue
+        times.append(sample.time_usec)
+        rows.append(sample.values())
+        sysids[sample.system_id] += 1
+    if not times:
+        raise DataError(f"{p}: no usable {source} samples")
+    return ImuSeries(
+        source,
+        np.asarray(times, np.int64),
+        np.asarray(rows, np.float64),
+        sysids.most_common(1)[0][0],
+        rejected,
+    )

@@ -1,0 +1,79 @@
+"""Windowing and normalisation as small pure functions (shapes in the docstrings).
+
+A window is stamped with the vehicle time of its *last* sample: that is the moment the daemon can
+first act on it, so every delay is measured from there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+CHANNEL_GROUPS: dict[str, tuple[int, int, int]] = {
+    "accel": (0, 1, 2),
+    "gyro": (3, 4, 5),
+    "mag": (6, 7, 8),
+}
+CHANNEL_NAMES = (
+    "accel_x_mss", "accel_y_mss", "accel_z_mss",
+    "gyro_x_rads", "gyro_y_rads", "gyro_z_rads",
+    "mag_x_gauss", "mag_y_gauss", "mag_z_gauss",
+)  # fmt: skip
+
+
+def channel_indices(groups: list[str] | tuple[str, ...]) -> list[int]:
+    """``["accel", "gyro"]`` → indices into the nine-channel sample, in the fixed order."""
+    out: list[int] = []
+    for g in groups:
+        if g not in CHANNEL_GROUPS:
+            raise ValueError(f"unknown channel group {g!r}: choose from accel, gyro, mag")
+        out.extend(CHANNEL_GROUPS[g])
+    if not out or len(set(out)) != len(out):
+        raise ValueError("channels: name each of accel, gyro, mag at most once, at least one")
+    return sorted(out)
+
+
+def sliding_windows(x: np.ndarray, window: int, stride: int) -> np.ndarray:
+    """(T, C) → (N, window, C) view; window i covers samples [i·stride, i·stride + window)."""
+    if x.ndim != 2:
+        raise ValueError(f"expected (T, C), got shape {x.shape}")
+    if window < 1 or stride < 1:
+        raise ValueError("window and stride must be ≥ 1")
+    if x.shape[0] < window:
+        return np.zeros((0, window, x.shape[1]), x.dtype)
+    v = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (T-w+1, C, w)
+    return v[::stride].transpose(0, 2, 1)
+
+
+def window_end_index(n_samples: int, window: int, stride: int) -> np.ndarray:
+    """(N,) index of the last sample of each window that :func:`sliding_windows` makes."""
+    if n_samples < window:
+        return np.zeros(0, np.int64)
+    return np.arange(window - 1, n_samples, stride, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Per-channel standardisation: (x - mean) / std, fitted on normal training data."""
+
+    mean: np.ndarray  # (C,)
+    std: np.ndarray  # (C,)
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> Normaliser:
+        """x: (..., C) normal samples."""
+        flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
+        std = flat.std(axis=0)
+        return cls(flat.mean(axis=0), np.where(std > 1e-9, std, 1.0))
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """(..., C) → same shape, float32."""
+        return ((x - self.mean) / self.std).astype(np.float32)
+
+    def as_dict(self) -> dict[str, list[float]]:
+        return {"mean": [float(v) for v in self.mean], "std": [float(v) for v in self.std]}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, list[float]]) -> Normaliser:
+        return cls(np.asarray(d["mean"], np.float64), np.asarray(d["std"], np.float64))
