@@ -235,6 +235,8 @@ class Flight:
             k += 1
             t = k * dt
             state = af_state()
+            if impact_s is not None and not _plausible(state):
+                break  # JSBSim's ground reactions after a hard crash: the flight is over
             t_usec = boot_usec + round(k * step_usec)
             if imu_due(t_usec):
                 field = body_from_ned(state.euler_rad, EARTH_FIELD_NED_GAUSS)
@@ -360,6 +362,16 @@ class Flight:
             "stats": self.stats.as_dict(),
             "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
         }
+
+
+def _plausible(state: TrueState) -> bool:
+    """Rates and speeds a wrecked airframe can still have; beyond them JSBSim's contact model
+    has broken down after an impact and nothing more is worth recording."""
+    return (
+        max(abs(v) for v in state.rate_body_rads) < 30.0
+        and max(abs(v) for v in state.vel_ned_ms) < 60.0
+        and max(abs(v) for v in state.specific_force_body_mss) < 400.0
+    )
 
 
 def _vib_gain(health: list[float]) -> list[float]:
