@@ -1,0 +1,573 @@
+"""The daemon's main loop and message handling, shared by ``fdid run`` (a live link) and
+``fdid replay`` (a recorded tlog fed through :meth:`Service.handle_bytes` with its timestamps).
+
+Bytes → CRC-checked frames (:mod:`fdid.daemon.framer`) → only the messages the daemon acts on are
+decoded by pymavlink: the vehicle's HEARTBEAT and EXTENDED_SYS_STATE, COMMAND_ACK and the chosen
+IMU message, which :func:`fdid.imu.decode_imu` turns into a sample for ``Pipeline.push``. The
+pipeline's events are forwarded (alert log, STATUSTEXT, FDID_FAULT) only while the stream is fast
+enough and, by default, while the vehicle is armed and airborne. Bad input is counted and logged at
+a limited rate; it never raises out of here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import select
+import struct
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any, Protocol
+
+from fdid import dialect
+from fdid.daemon import vehicle as vmod
+from fdid.daemon.alertlog import AlertLog
+from fdid.daemon.config import DaemonConfig
+from fdid.daemon.framer import Frame, FrameScanner
+from fdid.daemon.link import Link
+from fdid.daemon.notify import Notifier
+from fdid.daemon.outputs import (
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    Outputs,
+    statustext,
+)
+from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
+from fdid.events import Event
+from fdid.imu import IMU_MSG_IDS, ImuDecodeError, ImuSample, decode_imu
+
+log = logging.getLogger(__name__)
+
+HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE = 0, 77, 245
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_DATA_STREAM_RAW_SENSORS = 1
+MAV_RESULT_ACCEPTED = 0
+TICK_S = 0.05  # timers (heartbeat, rate checks, watchdog, status) run at most this often
+ACK_TIMEOUT_S = 1.5
+IMU_NAMES = {v: k for k, v in IMU_MSG_IDS.items()}
+# the counters that mean something was wrong with the input
+BAD_COUNTERS = (
+    "bad_crc",
+    "unknown_id",
+    "bad_header",
+    "truncated",
+    "junk_bytes",
+    "imu_rejected",
+    "imu_other_system",
+    "imu_other_component",
+    "decode_errors",
+    "mavlink1_dropped",
+    "mavlink1",
+)
+
+
+class PipelineLike(Protocol):
+    """What the service needs of :class:`fdid.pipeline.Pipeline`."""
+
+    @property
+    def rate_hz(self) -> float: ...
+
+    @property
+    def state(self) -> str: ...
+
+    @property
+    def stats(self) -> dict[str, int]: ...
+
+    def push(self, sample: ImuSample) -> list[Event]: ...
+
+    def reset(self) -> None: ...
+
+
+class State(StrEnum):
+    """The daemon's states, as ``STATUS=`` shows them."""
+
+    WAITING_LINK = "waiting for link"
+    WAITING_VEHICLE = "waiting for vehicle"
+    WAITING_IMU = "waiting for IMU"
+    MONITORING = "monitoring"
+    ALERT = "alert"
+    TOO_SLOW = "stream too slow"
+    STOPPED = "stopped"
+
+
+@dataclass
+class RunFlags:
+    """Set by signal handlers, acted on by the main loop."""
+
+    stop: bool = False
+    reopen_log: bool = False
+
+
+class Service:
+    """One watched link: message handling (:meth:`handle_bytes`), timers (:meth:`tick`) and the
+    live main loop (:meth:`run`)."""
+
+    def __init__(
+        self,
+        config: DaemonConfig,
+        pipeline: PipelineLike,
+        link: Link | None = None,
+        alert_links: list[Link] | None = None,
+        alert_log: AlertLog | None = None,
+        notifier: Notifier | None = None,
+        event_sink: Callable[[Event], None] | None = None,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        cfg = config
+        self.cfg = cfg
+        self.pipeline = pipeline
+        self.link = link
+        self.alert_links = list(alert_links or [])
+        self.alert_log = alert_log
+        self.notifier = notifier or Notifier({})
+        self.event_sink = event_sink
+        self.wall_clock = wall_clock
+        self.scanner = FrameScanner(accept_mavlink1=True)
+        self.accept_mavlink1 = cfg.accept_mavlink1
+        self._decoder = dialect.new_mavlink()
+        self._mav_error = dialect.module().MAVError
+        own_sys = cfg.own_system_id if isinstance(cfg.own_system_id, int) else 1
+        sinks = [lk.write for lk in ([link] if link else []) + self.alert_links]
+        self.outputs = Outputs(
+            dialect.new_mavlink(own_sys, cfg.own_component_id),
+            sinks,
+            send_statustext=cfg.statustext,
+            send_fdid_fault=cfg.fdid_fault,
+        )
+        wanted = cfg.system_id if isinstance(cfg.system_id, int) else None
+        self.tracker = VehicleTracker(wanted, (own_sys, cfg.own_component_id))
+        self.selector = ImuSelector(cfg.imu_source, cfg.source_probe_s)
+        self.min_rate_hz = cfg.min_rate(pipeline.rate_hz)
+        self.stream = StreamMonitor(
+            self.min_rate_hz, cfg.rate_window_s, cfg.rate_grace_s, cfg.imu_timeout_s
+        )
+        self.counts: Counter[str] = Counter()
+        self.events: list[Event] = []  # everything forwarded, in order
+        self.state = State.WAITING_LINK if link is not None else State.WAITING_VEHICLE
+        self.last_time_usec = 0
+        self._imu_id: int | None = None
+        self._imu_ids = frozenset(IMU_MSG_IDS.values())
+        self._flying = False
+        self._alert_open = False
+        self._alert_text = ""
+        self._ready = False
+        self._next_tick = 0.0
+        self._next_heartbeat = 0.0
+        self._next_bad_log = 0.0
+        self._bad_logged: dict[str, int] = dict.fromkeys(BAD_COUNTERS, 0)
+        self._first_bad: set[str] = set()
+        self._pending_ack: tuple[float, str] | None = None
+        self._next_error_log = 0.0
+
+    # --- input -------------------------------------------------------------------------------
+    def handle_bytes(self, data: bytes, now: float, datagram: bool = True) -> None:
+        """Everything received in one read (one datagram, or a chunk of a stream)."""
+        for frame in self.scanner.feed(data, datagram):
+            self.handle_frame(frame, now)
+
+    def handle_frame(self, f: Frame, now: float) -> None:
+        mid = f.msg_id
+        if f.mavlink1 and not self.accept_mavlink1:
+            self.counts["mavlink1_dropped"] += 1
+            return
+        if mid == self._imu_id:
+            v = self.tracker.vehicle
+            if v is None or f.system_id != v.system_id:
+                self.counts["imu_other_system"] += 1
+            elif f.component_id != v.component_id:
+                self.counts["imu_other_component"] += 1
+            else:
+                self._on_imu(f, now)
+            return
+        if mid in self._imu_ids:
+            v = self.tracker.vehicle
+            if v is not None and f.system_id == v.system_id and f.component_id == v.component_id:
+                if self.selector.source is None:
+                    self.selector.saw(IMU_NAMES[mid])
+                self.counts["imu_unused"] += 1
+            else:
+                self.counts["imu_other_system"] += 1
+            return
+        if mid == HEARTBEAT:
+            msg = self._decode(f)
+            if msg is not None:
+                self._on_heartbeat(msg, now)
+        elif mid == EXTENDED_SYS_STATE:
+            msg = self._decode(f)
+            if msg is not None:
+                self.tracker.on_extended_sys_state(msg)
+                self._update_flying(now)
+        elif mid == COMMAND_ACK:
+            msg = self._decode(f)
+            if msg is not None:
+                self._on_command_ack(msg)
+        else:
+            self.counts["other"] += 1
+
+    def _decode(self, f: Frame) -> Any:
+        try:
+            return self._decoder.decode(bytearray(f.data))
+        except (self._mav_error, struct.error, ValueError, TypeError) as e:
+            self.counts["decode_errors"] += 1
+            self._first_bad_note("decode_errors", str(e))
+            return None
+
+    def _on_imu(self, f: Frame, now: float) -> None:
+        msg = self._decode(f)
+        if msg is None:
+            return
+        try:
+            sample = decode_imu(msg)
+        except ImuDecodeError as e:
+            self.counts["imu_rejected"] += 1
+            self._first_bad_note("imu_rejected", str(e))
+            return
+        if sample is None:
+            return
+        self.counts["imu"] += 1
+        self.stream.sample(now)
+        self.last_time_usec = sample.time_usec
+        events = self.pipeline.push(sample)
+        if events:
+            self._on_pipeline_events(events)
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        if self.tracker.on_heartbeat(msg, now):
+            v = self.tracker.vehicle
+            assert v is not None
+            if not isinstance(self.cfg.own_system_id, int):
+                self.outputs.mav.srcSystem = v.system_id
+                self.tracker.own_ids = (v.system_id, self.cfg.own_component_id)
+            self.selector.start(now)
+            if self.selector.source is not None:
+                self._choose(self.selector.source)
+        self._update_flying(now)
+
+    def _update_flying(self, now: float) -> None:
+        v = self.tracker.vehicle
+        flying = v is not None and v.flying(now)
+        if flying != self._flying:
+            self._flying = flying
+            if flying:
+                log.info("vehicle armed and airborne: the pipeline starts afresh, alerts are on")
+                self.pipeline.reset()
+                self._alert_open = False
+            elif self.cfg.alert_only_airborne:
+                log.info("vehicle on the ground or disarmed: alerts are held")
+
+    def _on_command_ack(self, msg: Any) -> None:
+        v = self.tracker.vehicle
+        if v is None or msg.get_srcSystem() != v.system_id or self._pending_ack is None:
+            return
+        if msg.command != MAV_CMD_SET_MESSAGE_INTERVAL:
+            return
+        name = self._pending_ack[1]
+        self._pending_ack = None
+        if msg.result == MAV_RESULT_ACCEPTED:
+            log.info("vehicle %d accepted the %s rate request", v.system_id, name)
+        else:
+            log.warning(
+                "vehicle %d refused SET_MESSAGE_INTERVAL for %s (MAV_RESULT %d); "
+                "trying REQUEST_DATA_STREAM",
+                v.system_id,
+                name,
+                msg.result,
+            )
+            self._request_data_stream()
+
+    def _first_bad_note(self, kind: str, detail: str) -> None:
+        if kind not in self._first_bad:
+            self._first_bad.add(kind)
+            log.warning("bad input (%s, first of its kind): %s", kind, detail)
+
+    # --- decisions ---------------------------------------------------------------------------
+    @property
+    def alerts_enabled(self) -> bool:
+        """Pipeline events are forwarded: the stream is fast enough, and the vehicle flies
+        (unless ``alert_only_airborne`` is off)."""
+        if self.stream.status != vmod.OK:
+            return False
+        return self._flying or not self.cfg.alert_only_airborne
+
+    def _on_pipeline_events(self, events: list[Event]) -> None:
+        for ev in events:
+            forward = self._alert_open if ev.event == "clear" else self.alerts_enabled
+            if not forward:
+                self.counts["events_held"] += 1
+                log.debug("held (not flying or stream not ok): %s", ev.to_json())
+                continue
+            self._alert_open = ev.event != "clear"
+            self.emit(ev)
+
+    def emit(self, ev: Event) -> Event:
+        """Forward one event: alert log, STATUSTEXT and FDID_FAULT on every link, the log."""
+        if ev.wall_time is None:
+            ev = dataclasses.replace(ev, wall_time=self.wall_clock())
+        if self.alert_log is not None:
+            self.alert_log.write(ev)
+        v = self.tracker.vehicle
+        self.outputs.event(ev, v.system_id if v else 0, self.stream.last_rate or None)
+        severity, text = statustext(ev)
+        if ev.event in ("anomaly", "fault"):
+            self._alert_text = text
+        log.warning("%s (severity %d) %s", text, severity, ev.to_json())
+        self.events.append(ev)
+        self.counts["events"] += 1
+        if self.event_sink is not None:
+            self.event_sink(ev)
+        return ev
+
+    def _stream_event(self, status: str) -> None:
+        src = self.selector.source
+        detail: dict[str, Any] = {
+            "status": status,
+            "source": src,
+            "rate_hz": round(self.stream.last_rate, 2),
+            "required_hz": round(self.min_rate_hz, 2),
+            "model_rate_hz": self.pipeline.rate_hz,
+        }
+        self.emit(Event("stream", self.last_time_usec, detail=detail))
+
+    def _choose(self, name: str) -> None:
+        self._imu_id = IMU_MSG_IDS[name]
+        v = self.tracker.vehicle
+        log.info(
+            "IMU source: %s from vehicle %s (seen: %s)",
+            name,
+            v.system_id if v else "?",
+            ", ".join(f"{k} {n}" for k, n in self.selector.seen.items()) or "none yet",
+        )
+
+    def _request_rate(self, name: str, now: float) -> None:
+        v = self.tracker.vehicle
+        if v is None or self.link is None or not self.cfg.request_rate:
+            return
+        interval_us = 1e6 / self.pipeline.rate_hz
+        buf = self.outputs.command_long(
+            (v.system_id, v.component_id),
+            MAV_CMD_SET_MESSAGE_INTERVAL,
+            IMU_MSG_IDS[name],
+            interval_us,
+        )
+        self.link.write(buf)
+        self.counts["rate_requests"] += 1
+        self._pending_ack = (now + ACK_TIMEOUT_S, name)
+        log.info(
+            "asking vehicle %d for %s at %g Hz (MAV_CMD_SET_MESSAGE_INTERVAL)",
+            v.system_id,
+            name,
+            self.pipeline.rate_hz,
+        )
+
+    def _request_data_stream(self) -> None:
+        v = self.tracker.vehicle
+        if v is None or self.link is None:
+            return
+        buf = self.outputs.request_data_stream(
+            (v.system_id, v.component_id),
+            MAV_DATA_STREAM_RAW_SENSORS,
+            round(self.pipeline.rate_hz),
+        )
+        self.link.write(buf)
+        self.counts["rate_requests"] += 1
+
+    # --- timers ------------------------------------------------------------------------------
+    def tick(self, now: float) -> None:
+        """Heartbeat, source choice, rate checks, counters, state; cheap when nothing is due."""
+        if now < self._next_tick:
+            return
+        self._next_tick = now + TICK_S
+        if self.cfg.heartbeat_hz > 0 and now >= self._next_heartbeat and self.link is not None:
+            self._next_heartbeat = now + 1.0 / self.cfg.heartbeat_hz
+            self.outputs.heartbeat(self._system_status())
+        if self.tracker.vehicle is not None:
+            self._update_flying(now)
+            action = self.selector.poll(now)
+            if action is not None:
+                what, name = action
+                if what == "choose":
+                    self._choose(name)
+                else:
+                    log.info("no IMU message from the vehicle yet: requesting %s", name)
+                    self._request_rate(name, now)
+        if self._imu_id is not None:
+            for action in self.stream.poll(now):
+                self._on_stream_action(action, now)
+        if self._pending_ack is not None and now >= self._pending_ack[0]:
+            log.info("no COMMAND_ACK for the rate request: trying REQUEST_DATA_STREAM")
+            self._pending_ack = None
+            self._request_data_stream()
+        self._log_bad(now)
+        self._update_state()
+        self.notifier.watchdog(now)
+
+    def _on_stream_action(self, action: str, now: float) -> None:
+        src, rate = self.selector.source, self.stream.last_rate
+        if action == "request":
+            log.info(
+                "%s arrives at %.1f Hz; the model needs %g Hz (at least %.0f Hz)",
+                src,
+                rate,
+                self.pipeline.rate_hz,
+                self.min_rate_hz,
+            )
+            if src is not None:
+                self._request_rate(src, now)
+        elif action == "ok":
+            log.info("monitoring %s at %.0f Hz", src, rate)
+        elif action == "too_slow":
+            log.error(
+                "%s stays at %.1f Hz, below the %.0f Hz the model needs: NOT monitoring",
+                src,
+                rate,
+                self.min_rate_hz,
+            )
+            self._stream_event("too_slow")
+        elif action == "lost":
+            log.error("%s stream lost: NOT monitoring", src)
+            self._stream_event("lost")
+        elif action == "resumed":
+            log.warning("%s at %.0f Hz again: monitoring", src, rate)
+            self._stream_event("resumed")
+
+    def bad_counts(self) -> dict[str, int]:
+        """The bad-input counters (framer and message level) and MAVLink 1 frames, since the
+        start."""
+        st = self.scanner.stats
+        out = {k: getattr(st, k) for k in ("bad_crc", "unknown_id", "bad_header", "truncated")}
+        out["junk_bytes"] = st.junk_bytes
+        for k in BAD_COUNTERS[5:-1]:
+            out[k] = self.counts[k]
+        out["mavlink1"] = st.mavlink1
+        return out
+
+    def _log_bad(self, now: float) -> None:
+        if now < self._next_bad_log:
+            return
+        counts = self.bad_counts()
+        diff = {k: v - self._bad_logged[k] for k, v in counts.items() if v != self._bad_logged[k]}
+        if diff:
+            self._next_bad_log = now + self.cfg.stats_log_s
+            self._bad_logged = counts
+            log.warning(
+                "input counted (bad or MAVLink 1) since the last report: %s",
+                ", ".join(f"{k} +{v}" for k, v in diff.items()),
+            )
+
+    def _system_status(self) -> int:
+        if self.state == State.ALERT:
+            return MAV_STATE_CRITICAL
+        if self.state == State.MONITORING:
+            return MAV_STATE_ACTIVE
+        return MAV_STATE_STANDBY
+
+    def _update_state(self) -> None:
+        v = self.tracker.vehicle
+        src, rate = self.selector.source, self.stream.last_rate
+        if self.link is not None and not self.link.is_open:
+            state, text = State.WAITING_LINK, f"waiting for link {self.link.url}"
+        elif v is None:
+            state = State.WAITING_VEHICLE
+            text = "waiting for a vehicle heartbeat" + (
+                f" from system {self.tracker.wanted}" if self.tracker.wanted else ""
+            )
+        elif self._imu_id is None or self.stream.status in (vmod.NONE, vmod.CHECKING):
+            state, text = State.WAITING_IMU, f"waiting for IMU from vehicle {v.system_id}"
+        elif self.stream.status == vmod.REQUESTED:
+            state = State.WAITING_IMU
+            text = (
+                f"waiting for IMU: {src} at {rate:.1f} Hz, requested {self.pipeline.rate_hz:g} Hz"
+            )
+        elif self.stream.status == vmod.TOO_SLOW:
+            state = State.TOO_SLOW
+            text = f"stream too slow: {src} at {rate:.1f} Hz, need {self.min_rate_hz:.0f} Hz"
+        elif self._alert_open:
+            state, text = State.ALERT, f"alert: {self._alert_text}"
+        else:
+            state = State.MONITORING
+            where = "flying" if self._flying else "on the ground"
+            held = " (alerts held)" if self.cfg.alert_only_airborne and not self._flying else ""
+            text = f"monitoring {src} at {rate:.0f} Hz, vehicle {v.system_id} {where}{held}"
+        if state != self.state:
+            log.info("state: %s", state.value)
+            self.state = state
+        self.notifier.status(text)
+
+    # --- the live loop -----------------------------------------------------------------------
+    def run(self, flags: RunFlags, clock: Callable[[], float] = time.monotonic) -> int:
+        """Serve until ``flags.stop``; then close everything in order. Returns the exit code."""
+        links = ([self.link] if self.link else []) + self.alert_links
+        try:
+            while not flags.stop:
+                if flags.reopen_log:
+                    flags.reopen_log = False
+                    if self.alert_log is not None:
+                        self.alert_log.reopen()
+                now = clock()
+                for lk in links:
+                    if lk.poll(now) and lk is self.link and not self._ready:
+                        self._ready = True
+                        self.scanner.reset()
+                        self._update_state()
+                        self.notifier.ready(f"link {lk.url} open, models loaded")
+                self._wait_and_read(links, clock)
+                self.tick(clock())
+        finally:
+            self.close()
+        return 0
+
+    def _wait_and_read(self, links: list[Link], clock: Callable[[], float]) -> None:
+        fds: dict[int, Link] = {}
+        for lk in links:
+            fd = lk.fileno()
+            if fd is not None:
+                fds[fd] = lk
+        timeout = max(0.0, min(TICK_S, self._next_tick - clock()))
+        if fds:
+            try:
+                readable, _, _ = select.select(list(fds), [], [], timeout)
+            except (OSError, ValueError) as e:  # a descriptor closed under us: reopen next turn
+                log.debug("select: %s", e)
+                readable = []
+        else:
+            time.sleep(timeout)
+            readable = []
+        now = clock()
+        for fd in readable:
+            lk = fds[fd]
+            chunks = lk.read(now)
+            if lk is not self.link:
+                self.counts["alert_link_bytes"] += sum(len(c) for c in chunks)
+                continue
+            datagram = lk.datagram
+            for chunk in chunks:
+                try:
+                    self.handle_bytes(chunk, now, datagram)
+                except Exception:  # a bug must not take the watch down; it is logged
+                    self.counts["internal_errors"] += 1
+                    if now >= self._next_error_log:
+                        self._next_error_log = now + self.cfg.stats_log_s
+                        log.exception("internal error while handling input (continuing)")
+            if not lk.is_open:
+                self.scanner.reset()
+
+    def close(self) -> None:
+        """Flush and close: alert log, links, notifier; log a summary."""
+        self.state = State.STOPPED
+        self.notifier.stopping()
+        if self.alert_log is not None:
+            self.alert_log.close()
+        for lk in ([self.link] if self.link else []) + self.alert_links:
+            lk.close()
+        self.notifier.close()
+        log.info(
+            "stopped: %d IMU samples, %d events, %d frames; bad input %s",
+            self.counts["imu"],
+            self.counts["events"],
+            self.scanner.stats.frames,
+            {k: v for k, v in self.bad_counts().items() if v} or "none",
+        )
