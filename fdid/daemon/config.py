@@ -199,4 +199,10 @@ def load(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Da
     """Defaults, then the file (if any), then the ``overrides`` that are not None; validated."""
     cfg = load_file(path) if path is not None else DaemonConfig()
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
-    return from_mapping(given, cfg).validate()
+    cfg = from_mapping(given, cfg)
+    try:
+        return cfg.validate()
+    except ConfigError as e:
+        if path is None:
+            raise
+        raise ConfigError(f"config {path} (or its flag): {e}") from None

@@ -1,0 +1,84 @@
+# /etc/fdid/fdid.yaml: configuration of `fdid run` (systemd/fdid.service passes --config).
+# Every key is optional except connect; command-line flags override the file. An unknown key or
+# a value of the wrong type stops the daemon with a one-line error naming the key.
+
+# The autopilot link, any pymavlink connection string:
+#   udpin:0.0.0.0:14550     listen for a UDP stream (MAVProxy/mavlink-router output, SITL)
+#   udpout:192.168.1.10:14550   send to, and hear back from, a UDP endpoint
+#   tcp:127.0.0.1:5760      connect to a TCP server; tcpin:0.0.0.0:5760 to be one
+#   /dev/ttyAMA0,921600     a serial port (Raspberry Pi UART) at a baud rate
+# A serial port that vanishes or a TCP peer that drops is reopened with back-off.
+connect: /dev/ttyAMA0,921600
+
+# The model bundle folder (manifest.json, detector.onnx, classifier.onnx); null: the bundle
+# shipped with the package (the repository's models/).
+models: null
+
+# The alert log, JSON Lines, one event a line, flushed and fsynced per event. "auto" is
+# $STATE_DIRECTORY/alerts.jsonl under systemd (StateDirectory=fdid: /var/lib/fdid), else
+# ./fdid-alerts.jsonl; null turns it off. SIGHUP (systemctl reload fdid) reopens it.
+alert_log: /var/lib/fdid/alerts.jsonl
+
+# More endpoints that get every STATUSTEXT, FDID_FAULT and HEARTBEAT (the input link always
+# does), e.g. a ground station on the radio link or the network.
+alerts_to: []
+#  - udpout:192.168.1.20:14550
+
+# The vehicle to watch: auto (the first autopilot HEARTBEAT) or a MAVLink system id 1..255.
+system_id: auto
+
+# The IMU message: auto (the best the vehicle sends: HIGHRES_IMU, RAW_IMU, SCALED_IMU,
+# SCALED_IMU2, SCALED_IMU3, in that order) or one of those names.
+imu_source: auto
+
+# Raise alerts only while the vehicle is armed and airborne (HEARTBEAT, EXTENDED_SYS_STATE), so
+# carrying it around on the ground raises nothing. An autopilot that never reports a landed
+# state counts as airborne while armed.
+alert_only_airborne: true
+
+# ONNX Runtime threads for the models.
+ort_threads: 1
+
+# Our own MAVLink ids: auto is the vehicle's system id (1 until a vehicle is seen); component
+# 191 is MAV_COMP_ID_ONBOARD_COMPUTER.
+own_system_id: auto
+own_component_id: 191
+
+# Our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) rate in Hz, so ground stations list us; 0: none.
+heartbeat_hz: 1.0
+
+# Which MAVLink messages carry events.
+statustext: true
+fdid_fault: true
+
+# Ask the vehicle for the model's IMU rate (MAV_CMD_SET_MESSAGE_INTERVAL, then
+# REQUEST_DATA_STREAM if that is refused or unanswered) when the stream is slower.
+request_rate: true
+
+# The slowest acceptable IMU rate in Hz; auto is 0.9 x the model's rate. Slower than this for
+# rate_grace_s after a request, and the daemon says once (log, STATUSTEXT, a "stream" event)
+# that it is NOT monitoring.
+min_imu_rate_hz: auto
+rate_window_s: 2.0
+rate_grace_s: 3.0
+
+# No IMU message for this long (or three typical gaps of a slow stream): the stream is lost.
+imu_timeout_s: 1.0
+
+# imu_source auto: how long to watch what the vehicle sends before choosing.
+source_probe_s: 1.0
+
+# Decode MAVLink 1 frames (older autopilots' telemetry ports); they are counted either way.
+accept_mavlink1: true
+
+# Back-off when the link is lost: the first retry after reconnect_min_s, doubling up to
+# reconnect_max_s.
+reconnect_min_s: 0.5
+reconnect_max_s: 30.0
+
+# UDP receive buffer in bytes (absorbs bursts and floods of other traffic).
+udp_rcvbuf_bytes: 4194304
+
+# Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
+# and logged at most this often, in seconds.
+stats_log_s: 10.0
