@@ -48,6 +48,7 @@ MAV_DATA_STREAM_RAW_SENSORS = 1
 MAV_RESULT_ACCEPTED = 0
 TICK_S = 0.05  # timers (heartbeat, rate checks, watchdog, status) run at most this often
 ACK_TIMEOUT_S = 1.5
+REQUEST_EVERY_S = 10.0  # rate requests are repeated at most this often
 IMU_NAMES = {v: k for k, v in IMU_MSG_IDS.items()}
 # the counters that mean something was wrong with the input
 BAD_COUNTERS = (
@@ -61,7 +62,6 @@ BAD_COUNTERS = (
     "imu_other_component",
     "decode_errors",
     "mavlink1_dropped",
-    "mavlink1",
 )
 
 
@@ -161,6 +161,7 @@ class Service:
         self._bad_logged: dict[str, int] = dict.fromkeys(BAD_COUNTERS, 0)
         self._first_bad: set[str] = set()
         self._pending_ack: tuple[float, str] | None = None
+        self._next_request = 0.0
         self._next_error_log = 0.0
 
     # --- input -------------------------------------------------------------------------------
@@ -176,7 +177,9 @@ class Service:
             return
         if mid == self._imu_id:
             v = self.tracker.vehicle
-            if v is None or f.system_id != v.system_id:
+            if v is None:
+                self.counts["imu_before_vehicle"] += 1
+            elif f.system_id != v.system_id:
                 self.counts["imu_other_system"] += 1
             elif f.component_id != v.component_id:
                 self.counts["imu_other_component"] += 1
@@ -185,7 +188,9 @@ class Service:
             return
         if mid in self._imu_ids:
             v = self.tracker.vehicle
-            if v is not None and f.system_id == v.system_id and f.component_id == v.component_id:
+            if v is None:
+                self.counts["imu_before_vehicle"] += 1
+            elif f.system_id == v.system_id and f.component_id == v.component_id:
                 if self.selector.source is None:
                     self.selector.saw(IMU_NAMES[mid])
                 self.counts["imu_unused"] += 1
@@ -346,6 +351,11 @@ class Service:
         v = self.tracker.vehicle
         if v is None or self.link is None or not self.cfg.request_rate:
             return
+        if now < self._next_request:
+            log.debug("rate request for %s skipped: one was sent less than %g s ago", name,
+                      REQUEST_EVERY_S)  # fmt: skip
+            return
+        self._next_request = now + REQUEST_EVERY_S
         interval_us = 1e6 / self.pipeline.rate_hz
         buf = self.outputs.command_long(
             (v.system_id, v.component_id),
@@ -440,7 +450,7 @@ class Service:
         st = self.scanner.stats
         out = {k: getattr(st, k) for k in ("bad_crc", "unknown_id", "bad_header", "truncated")}
         out["junk_bytes"] = st.junk_bytes
-        for k in BAD_COUNTERS[5:-1]:
+        for k in BAD_COUNTERS[5:]:
             out[k] = self.counts[k]
         out["mavlink1"] = st.mavlink1
         return out
@@ -449,12 +459,19 @@ class Service:
         if now < self._next_bad_log:
             return
         counts = self.bad_counts()
+        mavlink1 = counts.pop("mavlink1")
+        if mavlink1 and "mavlink1" not in self._first_bad:
+            self._first_bad.add("mavlink1")
+            log.info(
+                "MAVLink 1 frames on the link: %s (counted)",
+                "decoded" if self.accept_mavlink1 else "dropped (accept_mavlink1: false)",
+            )
         diff = {k: v - self._bad_logged[k] for k, v in counts.items() if v != self._bad_logged[k]}
         if diff:
             self._next_bad_log = now + self.cfg.stats_log_s
             self._bad_logged = counts
             log.warning(
-                "input counted (bad or MAVLink 1) since the last report: %s",
+                "bad input ignored since the last report: %s",
                 ", ".join(f"{k} +{v}" for k, v in diff.items()),
             )
 

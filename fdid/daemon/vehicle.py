@@ -174,23 +174,27 @@ class StreamMonitor:
         self._t0 = 0.0
         self._deadline = 0.0
         self._last = 0.0
-        self._interval = 0.0
+        self._n_at_last = 0
         self._rate = 0.0
         self.slow_reported = False
         self.lost_reported = False
 
     def sample(self, now: float) -> None:
-        self._arrivals.append(now)
+        a = self._arrivals
+        a.append(now)
         if self.status == NONE:
             self.status = CHECKING
             self._t0 = now
-            self._interval = 0.0
-        else:  # smoothed gap between messages: a slow stream is not lost between two of them
-            dt = now - self._last
-            self._interval += (
-                dt - self._interval if not self._interval else 0.1 * (dt - self._interval)
-            )
+        start = now - self.window_s
+        while a[0] < start:
+            a.popleft()
+        self._n_at_last = len(a)
         self._last = now
+
+    def _lost_after(self) -> float:
+        """Silence that means the stream is lost: ``timeout_s``, or five typical gaps of a slow
+        stream (its rate over the window up to the last message), whichever is longer."""
+        return max(self.timeout_s, 5.0 * self.window_s / max(1, self._n_at_last))
 
     def rate(self, now: float) -> float:
         """Messages per second over the last window (or since the first, when shorter)."""
@@ -212,7 +216,7 @@ class StreamMonitor:
         out: list[str] = []
         rate = self.rate(now)
         quiet = now - self._last
-        if quiet > max(self.timeout_s, 3.0 * self._interval):
+        if quiet > self._lost_after():
             self.status = NONE
             self._arrivals.clear()
             self._rate = 0.0
