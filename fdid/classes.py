@@ -59,6 +59,8 @@ def parse_class(name: str) -> FaultClass:
         kind = None
     if kind is None or not motors or any(m not in MOTOR_NAMES for m in motors):
         raise ValueError(f"unknown class name {name!r}")
+    if list(motors) != sorted(set(motors)):  # "M1+1" would have motor 2's bitmask
+        raise ValueError(f"class name {name!r}: motors must be distinct and ascending (M1+3)")
     return FaultClass(kind, motors)
 
 

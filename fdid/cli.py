@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import shlex
 import sys
 
 from fdid import __version__
@@ -47,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fdid: error: {e}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    args.command_line = "fdid " + shlex.join(argv)  # recorded in checkpoints, bundles, reports
     if args.command is None:
         parser.print_help()
         return 0

@@ -168,3 +168,66 @@ def keep_signal_handlers():
     yield
     for s, h in saved.items():
         signal.signal(s, h)
+
+
+# --- learning fixtures (fdid train/export on a tiny campaign) ---------------------------------
+
+TINY_RECIPE = """\
+seed: 3
+threads: 1
+data: {val_fraction: 0.3, max_normal_windows: 3000, detector_stride: 4}
+autoenc: {lstm_units: 8, conv: {filters: [16, 16, 16]}}
+dclnn: {lstm_units: 16, dense: 32, conv: {filters: [16, 16, 16]}}
+optim_autoenc: {epochs: 2, batch: 256}
+optim_dclnn: {epochs: 2, batch: 256}
+"""
+
+
+@pytest.fixture(scope="session")
+def tiny_campaign(tmp_path_factory) -> Path:
+    """20 short recorded flights (every category once or so), made once per test session."""
+    pytest.importorskip("jsbsim")
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    out = tmp_path_factory.mktemp("tiny_campaign")
+    run_campaign(
+        CampaignSpec(flights=20, seed=4242, duration_s=10.0), out, workers=2, progress=False
+    )
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tiny_campaign: Path, tmp_path_factory) -> Path:
+    """``fdid train`` with a tiny recipe on the tiny campaign."""
+    pytest.importorskip("torch")
+    from fdid.cli import main
+
+    d = tmp_path_factory.mktemp("tiny_train")
+    recipe = d / "recipe.yaml"
+    recipe.write_text(TINY_RECIPE)
+    ckpt = d / "checkpoint"
+    rc = main(
+        [
+            "train",
+            "--data",
+            str(tiny_campaign),
+            "--out",
+            str(ckpt),
+            "--config",
+            str(recipe),
+            "--workers",
+            "2",
+        ]
+    )
+    assert rc == 0
+    return ckpt
+
+
+@pytest.fixture(scope="session")
+def tiny_bundle(tiny_checkpoint: Path, tmp_path_factory) -> Path:
+    """``fdid export`` of the tiny checkpoint: a real (if untrained) ONNX bundle."""
+    from fdid.cli import main
+
+    out = tmp_path_factory.mktemp("tiny_bundle") / "bundle"
+    assert main(["export", "--checkpoint", str(tiny_checkpoint), "--out", str(out)]) == 0
+    return out

@@ -28,6 +28,7 @@ def seed_everything(seed: int, threads: int) -> None:
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, threads))
     torch.use_deterministic_algorithms(True)
+    torch.set_flush_denormal(True)  # LSTM training on CPU slows ~20x on denormal floats
 
 
 def _batches(n: int, batch: int, gen: torch.Generator):
@@ -65,7 +66,7 @@ def _fit(
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), 5.0)
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
             count += len(idx)
         sched.step()
         model.eval()
@@ -127,6 +128,7 @@ class TrainResult:
     autoenc: AutoEnc
     dclnn: Dclnn
     state: dict
+    parity_windows: np.ndarray  # (100, W, C) normalised validation windows for export checks
 
 
 def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
@@ -213,7 +215,8 @@ def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
         },
     }
-    return TrainResult(ae, net, state)
+    pick = rng.choice(len(xv), size=min(100, len(xv)), replace=False)
+    return TrainResult(ae, net, state, norm.apply(xv[np.sort(pick)]))
 
 
 def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict) -> None:
@@ -224,3 +227,4 @@ def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict
     (out / "state.json").write_text(json.dumps({**result.state, "meta": meta}, indent=1))
     torch.save(result.autoenc.state_dict(), out / "autoenc.pt")
     torch.save(result.dclnn.state_dict(), out / "dclnn.pt")
+    np.save(out / "parity_windows.npy", result.parity_windows)

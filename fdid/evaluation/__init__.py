@@ -1,0 +1,1 @@
+"""``fdid eval``: the shipped ONNX bundle (what users run) against test campaigns and baselines."""

@@ -1,0 +1,107 @@
+"""Running the bundle over recorded flights exactly as the daemon would: the same windows at the
+bundle's stride, the same scores, the same :class:`~fdid.decision.Decider` (only batched)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fdid.bundle import Bundle
+from fdid.classes import FaultClass
+from fdid.dataset import FlightData
+from fdid.decision import Decider
+from fdid.events import Event
+
+ROC_FROM_S, ROC_TO_S = 0.05, 1.0  # fault windows for the ROC: ending in this span after onset
+IDENT_DELAYS_MS = (100, 200, 300, 500)
+
+
+@dataclass
+class FlightOutcome:
+    """What the bundle did on one flight, all times vehicle µs."""
+
+    name: str
+    campaign: str
+    cls: FaultClass
+    thrust_factor: float
+    onset_usec: int | None
+    normal_hours: float
+    mission: str
+    events: list[Event]
+    end_usec: np.ndarray  # (N,) window end times
+    scores: np.ndarray  # (N,)
+    roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
+    false_alarms: int = 0
+    first_alert_usec: int | None = None
+    first_ident: str | None = None  # class name of the first identification after onset
+    ident_at: dict[int, str | None] = field(default_factory=dict)  # delay ms → class in force
+    window_pred_at: dict[int, str | None] = field(default_factory=dict)  # classifier alone
+
+    @property
+    def delay_ms(self) -> float | None:
+        if self.onset_usec is None or self.first_alert_usec is None:
+            return None
+        return (self.first_alert_usec - self.onset_usec) / 1e3
+
+
+def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
+    """Score every window of a flight and run the decision logic over them."""
+    x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
+    xn = bundle.normaliser.apply(x)
+    scores = np.concatenate(
+        [bundle.scores(xn[i : i + 2048]) for i in range(0, len(xn), 2048)] or [np.zeros(0)]
+    )
+    decider = Decider(bundle.threshold, bundle.classes, bundle.decision)
+    events: list[Event] = []
+    for i in range(len(scores)):
+        events += decider.step(
+            int(t[i]), float(scores[i]), lambda i=i: bundle.probabilities(xn[i : i + 1])[0]
+        )
+    onset = flight.onset_usec
+    label = np.full(len(t), -1, np.int8)
+    if onset is None:
+        label[:] = 0
+    else:
+        label[t < onset] = 0
+        hi = onset + ROC_TO_S * 1e6
+        if flight.impact_usec is not None:
+            hi = min(hi, flight.impact_usec)
+        label[(t >= onset + ROC_FROM_S * 1e6) & (t <= hi)] = 1
+    out = FlightOutcome(
+        flight.name,
+        flight.campaign,
+        flight.fault_class,
+        flight.thrust_factor,
+        onset,
+        flight.normal_duration_s() / 3600.0,
+        str(flight.label.get("mission")),
+        events,
+        t,
+        scores,
+        label,
+    )
+    alerts = [e for e in events if e.event in ("anomaly", "fault")]
+    out.false_alarms = sum(1 for e in alerts if onset is None or e.time_usec < onset)
+    if onset is not None:
+        after = [e for e in alerts if e.time_usec >= onset]
+        if after:
+            out.first_alert_usec = after[0].time_usec
+        faults = [e for e in after if e.event == "fault"]
+        if faults:
+            out.first_ident = _name(faults[0])
+        for d in IDENT_DELAYS_MS:
+            cutoff = onset + d * 1000
+            in_force = [e for e in faults if e.time_usec <= cutoff]
+            out.ident_at[d] = _name(in_force[-1]) if in_force else None
+            j = np.searchsorted(t, cutoff, side="right") - 1
+            if j >= 0 and t[j] >= onset:
+                p = bundle.probabilities(xn[j : j + 1])[0]
+                out.window_pred_at[d] = bundle.classes[int(np.argmax(p))].name
+            else:
+                out.window_pred_at[d] = None
+    return out
+
+
+def _name(e: Event) -> str:
+    return FaultClass(e.kind or "unknown", tuple(e.motors)).name if e.kind != "unknown" else "?"

@@ -1,0 +1,114 @@
+"""Aggregate per-flight outcomes into the report's numbers (all in vehicle time)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+from sklearn.metrics import f1_score, roc_auc_score
+
+from fdid.evaluation.flights import IDENT_DELAYS_MS, FlightOutcome
+
+IDENT_AT_MS = 300  # identification "within 300 ms": the class in force at onset + 300 ms
+PARTIAL_STRONG = 0.5  # partial losses of ≥ 50 % of thrust (factor ≤ 0.5) are scored
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def _scored_fault(o: FlightOutcome) -> bool:
+    return o.cls.kind == "prop_loss" or (
+        o.cls.kind == "partial" and o.thrust_factor <= PARTIAL_STRONG
+    )
+
+
+def summarise(outcomes: list[FlightOutcome]) -> dict:
+    """The report's metrics from every test flight's outcome."""
+    labels = np.concatenate([o.roc_label for o in outcomes if _keep_roc(o)])
+    scores = np.concatenate([o.scores for o in outcomes if _keep_roc(o)])
+    sel = labels >= 0
+    auc = float(roc_auc_score(labels[sel], scores[sel])) if len(set(labels[sel])) == 2 else None
+    hours = sum(o.normal_hours for o in outcomes)
+    fa = sum(o.false_alarms for o in outcomes)
+    fa_missions = Counter(o.mission for o in outcomes if o.false_alarms)
+    loss = [o for o in outcomes if o.cls.kind == "prop_loss"]
+    partial = [o for o in outcomes if o.cls.kind == "partial" and o.thrust_factor <= PARTIAL_STRONG]
+    delays = [o.delay_ms for o in loss if o.delay_ms is not None]
+    out: dict = {
+        "flights": len(outcomes),
+        "normal_flight_hours": round(hours, 3),
+        "detection": {
+            "window_roc_auc": auc,
+            "prop_loss_flights": len(loss),
+            "prop_loss_detected": sum(o.first_alert_usec is not None for o in loss),
+            "delay_ms_median": _pct(delays, 50),
+            "delay_ms_p95": _pct(delays, 95),
+            "delay_ms_max": max(delays) if delays else None,
+            "false_alarms": fa,
+            "false_alarms_per_flight_hour": fa / hours if hours else None,
+            "false_alarms_by_mission": dict(fa_missions),
+        },
+        "identification": _ident(loss),
+        "partial_ge_50pct": {
+            "flights": len(partial),
+            "detected": sum(o.first_alert_usec is not None for o in partial),
+            "motor_named": sum(_motor_right(o) for o in partial),
+            "delay_ms_median": _pct([o.delay_ms for o in partial if o.delay_ms is not None], 50),
+        },
+        "partial_all": _partial_by_factor([o for o in outcomes if o.cls.kind == "partial"]),
+    }
+    return out
+
+
+def _keep_roc(o: FlightOutcome) -> bool:
+    return o.cls.kind in ("none", "prop_loss") or _scored_fault(o)
+
+
+def _motor_right(o: FlightOutcome) -> bool:
+    """A partial loss counts as named when the identification in force at 500 ms names its motor
+    (as a partial loss or a loss of that motor alone)."""
+    name = o.ident_at.get(500)
+    return name in (o.cls.name, "M" + o.cls.name[1:])
+
+
+def _ident(loss: list[FlightOutcome]) -> dict:
+    truth = [o.cls.name for o in loss]
+    res: dict = {
+        "first_identification_accuracy": _acc([o.first_ident for o in loss], truth),
+    }
+    for d in IDENT_DELAYS_MS:
+        res[f"accuracy_at_{d}ms"] = _acc([o.ident_at.get(d) for o in loss], truth)
+        res[f"window_accuracy_at_{d}ms"] = _acc([o.window_pred_at.get(d) for o in loss], truth)
+    pred = [o.ident_at.get(IDENT_AT_MS) or "none" for o in loss]
+    classes = sorted(set(truth))
+    res["per_class_recall_at_300ms"] = {
+        c: _acc([p for p, t in zip(pred, truth, strict=True) if t == c], [c] * truth.count(c))
+        for c in classes
+    }
+    res["macro_f1_at_300ms"] = (
+        float(f1_score(truth, pred, labels=classes, average="macro")) if truth else None
+    )
+    res["confusion_at_300ms"] = {"labels": [*classes, "none", "?"], "truth": truth, "pred": pred}
+    return res
+
+
+def _partial_by_factor(partial: list[FlightOutcome]) -> list[dict]:
+    rows = []
+    for lo, hi in ((0.0, 0.35), (0.35, 0.5), (0.5, 0.7), (0.7, 1.0)):
+        g = [o for o in partial if lo < o.thrust_factor <= hi]
+        rows.append(
+            {
+                "thrust_factor": f"({lo}, {hi}]",
+                "flights": len(g),
+                "detected": sum(o.first_alert_usec is not None for o in g),
+                "motor_named": sum(_motor_right(o) for o in g),
+            }
+        )
+    return rows
+
+
+def _acc(pred: list, truth: list) -> float | None:
+    if not truth:
+        return None
+    return sum(p == t for p, t in zip(pred, truth, strict=True)) / len(truth)

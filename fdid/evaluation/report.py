@@ -1,0 +1,171 @@
+"""``report.json`` and ``report.md``: the numbers, and plainly where the bundle meets its targets
+and where a baseline does better."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+TARGETS = [  # (label, path in the summary, comparison, value)
+    ("window ROC-AUC", ("detection", "window_roc_auc"), ">=", 0.99),
+    ("delay median (ms)", ("detection", "delay_ms_median"), "<=", 80.0),
+    ("delay p95 (ms)", ("detection", "delay_ms_p95"), "<=", 150.0),
+    ("false alarms per flight-hour", ("detection", "false_alarms_per_flight_hour"), "<=", 0.1),
+    ("identification at 300 ms", ("identification", "accuracy_at_300ms"), ">=", 0.99),
+]
+
+
+def _get(d: dict, path: tuple[str, ...]):
+    for k in path:
+        d = d.get(k) if isinstance(d, dict) else None
+    return d
+
+
+def _fmt(v, digits: int = 4) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def checks(summary: dict) -> list[tuple[str, str, bool]]:
+    rows = []
+    for label, path, op, target in TARGETS:
+        v = _get(summary, path)
+        ok = v is not None and (v >= target if op == ">=" else v <= target)
+        rows.append((label, f"{_fmt(v)} (target {op} {target:g})", bool(ok)))
+    d = summary["detection"]
+    rows.append(
+        (
+            "every propeller loss detected",
+            f"{d['prop_loss_detected']}/{d['prop_loss_flights']}",
+            d["prop_loss_detected"] == d["prop_loss_flights"],
+        )
+    )
+    p = summary["partial_ge_50pct"]
+    if p["flights"]:
+        rows.append(
+            (
+                "partial ≥ 50 % detected",
+                f"{p['detected']}/{p['flights']} (target ≥ 95 %)",
+                p["detected"] >= 0.95 * p["flights"],
+            )
+        )
+        rows.append(
+            (
+                "partial ≥ 50 %: motor named",
+                f"{p['motor_named']}/{p['flights']} (target ≥ 90 %)",
+                p["motor_named"] >= 0.9 * p["flights"],
+            )
+        )
+    return rows
+
+
+def write(report_dir: Path, summary: dict, meta: dict, baselines: dict | None) -> None:
+    report_dir.mkdir(parents=True, exist_ok=True)
+    doc = {
+        "meta": meta,
+        "summary": summary,
+        "baselines": baselines,
+        "checks": [{"what": a, "value": b, "met": c} for a, b, c in checks(summary)],
+    }
+    (report_dir / "report.json").write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
+    (report_dir / "report.md").write_text(markdown(summary, meta, baselines))
+
+
+def _plain(o):
+    """numpy scalars → Python numbers for JSON."""
+    if hasattr(o, "item"):
+        return o.item()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
+    d, i, p = s["detection"], s["identification"], s["partial_ge_50pct"]
+    lines = [
+        "# fdid evaluation report",
+        "",
+        f"Bundle `{meta['models']}` on {s['flights']} test flights from "
+        f"{', '.join(meta['data'])} ({s['normal_flight_hours']:.2f} hours of normal flight). "
+        f"Command: `{meta['command']}`.",
+        f"Training campaigns: {', '.join(meta.get('training_data', [])) or 'unknown'}; "
+        f"overlap with the test campaigns: {meta.get('overlap') or 'none'}.",
+        "",
+        "## Targets",
+        "",
+        "| what | measured | met |",
+        "|---|---|---|",
+        *[f"| {a} | {b} | {'yes' if c else '**no**'} |" for a, b, c in checks(s)],
+        "",
+        "## Detection (vehicle time)",
+        "",
+        f"- window ROC-AUC {_fmt(d['window_roc_auc'])}",
+        f"- propeller losses detected {d['prop_loss_detected']}/{d['prop_loss_flights']}; delay "
+        f"median {_fmt(d['delay_ms_median'])} ms, p95 {_fmt(d['delay_ms_p95'])} ms, max "
+        f"{_fmt(d['delay_ms_max'])} ms",
+        f"- false alarms {d['false_alarms']} in {s['normal_flight_hours']:.2f} h = "
+        f"{_fmt(d['false_alarms_per_flight_hour'])} per flight-hour "
+        f"(by mission: {d['false_alarms_by_mission'] or 'none'})",
+        "",
+        "## Identification of the 15 propeller losses",
+        "",
+        "| first identification | 100 ms | 200 ms | 300 ms | 500 ms | macro-F1 (300 ms) |",
+        "|---|---|---|---|---|---|",
+        f"| {_fmt(i['first_identification_accuracy'])} | {_fmt(i['accuracy_at_100ms'])} | "
+        f"{_fmt(i['accuracy_at_200ms'])} | {_fmt(i['accuracy_at_300ms'])} | "
+        f"{_fmt(i['accuracy_at_500ms'])} | {_fmt(i['macro_f1_at_300ms'])} |",
+        "",
+        "Per-class recall at 300 ms: "
+        + ", ".join(f"{k} {_fmt(v, 3)}" for k, v in i["per_class_recall_at_300ms"].items()),
+        "",
+        "## Partial losses",
+        "",
+        f"≥ 50 % of one motor's thrust lost: {p['detected']}/{p['flights']} detected, motor named "
+        f"in {p['motor_named']}/{p['flights']} (median delay {_fmt(p['delay_ms_median'])} ms).",
+        "",
+        "| thrust factor | flights | detected | motor named |",
+        "|---|---|---|---|",
+        *[
+            f"| {r['thrust_factor']} | {r['flights']} | {r['detected']} | {r['motor_named']} |"
+            for r in s["partial_all"]
+        ],
+        "",
+        "Figures: `roc.png`, `confusion.png`, `delays.png`, `scores.png`.",
+        "",
+    ]
+    if baselines:
+        lines += _baseline_table(baselines)
+    return "\n".join(lines)
+
+
+def _baseline_table(b: dict) -> list[str]:
+    names = [n for n in b if n not in ("windows", "classes")]
+    cols = [
+        "window_roc_auc",
+        *[f"window_accuracy_at_{d}ms" for d in (100, 200, 300, 500)],
+        "ms_per_window",
+    ]
+    lines = [
+        "## Baselines on the same windows",
+        "",
+        f"Detection on {b['windows']['detection_test']} test windows, identification on "
+        f"{b['windows']['identification_test']} windows at fixed delays after onset (single "
+        "window, no decision logic); time per window single-threaded, detector and classifier.",
+        "",
+        "| model | ROC-AUC | acc 100 ms | acc 200 ms | acc 300 ms | acc 500 ms | ms/window |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n in names:
+        lines.append(f"| {n} | " + " | ".join(_fmt(b[n].get(c)) for c in cols) + " |")
+    wins = []
+    for n in names:
+        if n == "fdid":
+            continue
+        better = [c for c in cols[:-1] if (b[n].get(c) or 0) > (b["fdid"].get(c) or 0)]
+        if better:
+            wins.append(f"{n} beats fdid on {', '.join(better)}")
+        if b[n]["ms_per_window"] < b["fdid"]["ms_per_window"]:
+            wins.append(f"{n} is faster per window")
+    lines += ["", "Where the baselines win: " + ("; ".join(wins) if wins else "nowhere") + ".", ""]
+    return lines

@@ -1,0 +1,54 @@
+"""``fdid train``: both networks from campaign recordings, into a checkpoint folder."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+from fdid.errors import require_torch
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    require_torch()
+    p.add_argument(
+        "--data",
+        action="append",
+        required=True,
+        metavar="DIR",
+        help="campaign folder (firmware-sim campaign); repeat for several",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
+    p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
+    p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from fdid.dataset import load_campaign
+    from fdid.learn.config import load_config
+    from fdid.learn.train import save_checkpoint, train
+
+    cfg = load_config(args.config)
+    t0 = time.monotonic()
+    flights = []
+    for d in args.data:
+        flights += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
+    log.info(
+        "%d flights from %d campaign(s) decoded in %.1f s",
+        len(flights),
+        len(args.data),
+        time.monotonic() - t0,
+    )
+    result = train(flights, cfg)
+    out = Path(args.out)
+    meta = {
+        "command": args.command_line,
+        "data": sorted({f.campaign for f in flights}),
+        "train_seconds": round(time.monotonic() - t0, 1),
+    }
+    save_checkpoint(result, cfg, out, meta)
+    log.info("checkpoint written to %s in %.1f s", out, time.monotonic() - t0)
+    return 0

@@ -1,0 +1,152 @@
+"""Train → export → eval on a tiny campaign, and the promises between them: export parity, a
+manifest that carries its recipe, the daemon's streaming pipeline agreeing with the batch
+evaluation, and no test flight among the training flights."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from fdid.bundle import load_bundle
+from fdid.cli import main
+from fdid.errors import BundleError
+
+
+def test_checkpoint_carries_recipe_and_split(tiny_checkpoint: Path) -> None:
+    cfg = json.loads((tiny_checkpoint / "config.json").read_text())
+    state = json.loads((tiny_checkpoint / "state.json").read_text())
+    assert cfg["seed"] == 3 and cfg["autoenc"]["lstm_units"] == 8
+    train, val = set(state["flights"]["train"]), set(state["flights"]["validation"])
+    assert train and val and not train & val  # split by flight
+    assert len(state["classes"]) == 20 and state["classes"][0] == "none"
+    assert state["threshold"] > 0
+
+
+def test_bundle_manifest_and_parity(tiny_bundle: Path) -> None:
+    m = json.loads((tiny_bundle / "manifest.json").read_text())
+    for key in (
+        "input",
+        "normalisation",
+        "detector",
+        "decision",
+        "classifier",
+        "training",
+        "files",
+    ):
+        assert key in m
+    assert m["input"]["channels"] == ["accel", "gyro"] and m["input"]["window"] == 25
+    assert max(m["parity_max_abs_diff"].values()) <= 1e-4
+    assert len(m["detector"]["mahalanobis_inv_cov"]) == 12
+    assert m["training"]["seed"] == 3 and "fdid train" in m["training"]["command"]
+    b = load_bundle(tiny_bundle)
+    x = np.random.default_rng(0).normal(size=(7, 25, 6)).astype(np.float32)
+    assert b.scores(x).shape == (7,)
+    p = b.probabilities(x)
+    assert p.shape == (7, 20) and np.allclose(p.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_corrupt_bundle_is_refused(tiny_bundle: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_bundle, bad)
+    with (bad / "detector.onnx").open("r+b") as f:
+        f.seek(100)
+        f.write(b"\x00\x01\x02")
+    with pytest.raises(BundleError, match="sha256"):
+        load_bundle(bad)
+    m = json.loads((tiny_bundle / "manifest.json").read_text())
+    m["input"]["window"] = 30
+    shutil.copy(tiny_bundle / "detector.onnx", bad / "detector.onnx")
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="windows"):
+        load_bundle(bad)
+    with pytest.raises(BundleError, match="no model bundle"):
+        load_bundle(tmp_path / "nowhere")
+
+
+def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_campaign: Path):
+    """The daemon's sample-by-sample path and eval's batched path give the same scores."""
+    from fdid.dataset import load_campaign
+    from fdid.evaluation.flights import evaluate_flight
+    from fdid.imu import ImuSample
+    from fdid.pipeline import Pipeline
+    from fdid.tlog import read_imu
+
+    b = load_bundle(tiny_bundle)
+    flight = next(f for f in load_campaign(tiny_campaign, b.rate_hz) if f.onset_usec)
+    batch = evaluate_flight(b, flight)
+    series = read_imu(tiny_campaign / f"{flight.name}.tlog")
+    pipe = Pipeline(b)
+    streamed: dict[int, float] = {}
+    orig = pipe.decider.step
+
+    def spy(t_usec, score, classify):
+        streamed[t_usec] = score
+        return orig(t_usec, score, classify)
+
+    pipe.decider.step = spy
+    for t, v in zip(series.time_usec, series.values, strict=True):
+        pipe.push(ImuSample(int(t), tuple(v[:3]), tuple(v[3:6]), tuple(v[6:]), series.source))
+    common = [t for t in batch.end_usec.tolist() if t in streamed]
+    assert len(common) >= 0.95 * len(batch.end_usec)
+    got = np.array([streamed[t] for t in common])
+    want = batch.scores[np.isin(batch.end_usec, common)]
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3)
+
+
+def test_eval_writes_report_and_refuses_training_data(
+    tiny_bundle: Path, tiny_campaign: Path, tmp_path: Path
+) -> None:
+    # the tiny campaign was the training set: evaluating on it must be refused
+    assert (
+        main(
+            [
+                "eval",
+                "--data",
+                str(tiny_campaign),
+                "--models",
+                str(tiny_bundle),
+                "--report",
+                str(tmp_path / "r0"),
+            ]
+        )
+        == 2
+    )
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    test_dir = tmp_path / "test_campaign"
+    run_campaign(
+        CampaignSpec(flights=17, seed=999, duration_s=9.0), test_dir, workers=2, progress=False
+    )
+    rep = tmp_path / "report"
+    rc = main(
+        [
+            "eval",
+            "--data",
+            str(test_dir),
+            "--models",
+            str(tiny_bundle),
+            "--report",
+            str(rep),
+            "--baselines",
+            "svm",
+            "--train-data",
+            str(tiny_campaign),
+            "--workers",
+            "2",
+        ]
+    )
+    assert rc == 0
+    doc = json.loads((rep / "report.json").read_text())
+    s = doc["summary"]
+    assert s["flights"] == 17 and s["detection"]["prop_loss_flights"] == 15
+    assert 0.0 <= s["detection"]["window_roc_auc"] <= 1.0
+    assert "svm" in doc["baselines"] and "fdid" in doc["baselines"]
+    for fig in ("roc.png", "confusion.png", "delays.png", "scores.png"):
+        assert (rep / fig).stat().st_size > 1000
+    assert "# fdid evaluation report" in (rep / "report.md").read_text()
