@@ -1,0 +1,197 @@
+"""The decision state machine (fdid.decision.Decider): debounced trigger, identification by the
+classifier, one alert per event, revision within the horizon, clear, veto and persistence."""
+
+import numpy as np
+import pytest
+
+from fdid.classes import DEFAULT_CLASSES, parse_class
+from fdid.decision import Decider, DecisionConfig
+
+THR = 3.0
+T0 = 10_000_000
+STEP = 100_000  # stride 10 at 100 Hz: one window every 100 ms
+CFG = DecisionConfig(
+    debounce_n=2,
+    debounce_m=3,
+    min_confidence=0.7,
+    veto_confidence=0.9,
+    persist_windows=10,
+    identify_horizon_s=0.5,
+    clear_windows=20,
+)
+
+
+def _probs(name: str, p: float = 0.95) -> np.ndarray:
+    i = DEFAULT_CLASSES.index(parse_class(name))
+    out = np.full(len(DEFAULT_CLASSES), (1.0 - p) / (len(DEFAULT_CLASSES) - 1))
+    out[i] = p
+    return out
+
+
+def _uniform() -> np.ndarray:
+    return np.full(len(DEFAULT_CLASSES), 1.0 / len(DEFAULT_CLASSES))
+
+
+class Classifier:
+    """A stand-in classifier: ``verdict(i)`` gives the probabilities at window i; counts calls."""
+
+    def __init__(self, verdict):
+        self.verdict = verdict
+        self.calls: list[int] = []
+
+    def at(self, i: int):
+        def classify() -> np.ndarray:
+            self.calls.append(i)
+            return self.verdict(i)
+
+        return classify
+
+
+def _run(scores, clf: Classifier, cfg: DecisionConfig = CFG):
+    dec = Decider(THR, DEFAULT_CLASSES, cfg)
+    events = []
+    for i, s in enumerate(scores):
+        for e in dec.step(T0 + i * STEP, float(s), clf.at(i)):
+            events.append((i, e))
+    return dec, events
+
+
+def _scores(n: int, above: range | list[int], high: float = 8.0) -> np.ndarray:
+    s = np.full(n, 1.0)
+    s[list(above)] = high
+    return s
+
+
+def test_constant_sub_threshold_score_gives_no_events_and_no_classifier_calls():
+    clf = Classifier(lambda i: _probs("M1+3"))
+    dec, events = _run(np.full(500, THR - 0.01), clf)
+    assert events == []
+    assert clf.calls == []
+    assert dec.state == "normal"
+
+
+def test_a_single_window_above_is_debounced_away():
+    clf = Classifier(lambda i: _probs("M1+3"))
+    _, events = _run(_scores(200, [50, 100, 150]), clf)
+    assert events == []
+    assert clf.calls == []
+
+
+def test_identified_prop_loss_alerts_once_at_the_debounced_trigger():
+    k = 40
+    clf = Classifier(lambda i: _probs("M1+3"))
+    dec, events = _run(_scores(120, range(k, 120)), clf)
+    assert clf.calls and min(clf.calls) == k + CFG.debounce_n - 1  # not called while normal
+    assert len(events) == 1  # one alert while the anomaly persists
+    i, e = events[0]
+    assert i == k + CFG.debounce_n - 1
+    assert e.event == "fault" and e.kind == "prop_loss"
+    assert e.motors == (1, 3) and e.motor_text == "M1+3"
+    assert e.time_usec == T0 + i * STEP
+    assert e.onset_time_usec == T0 + (k + CFG.debounce_n - 1) * STEP  # the trigger window
+    assert e.score == 8.0 and e.threshold == THR
+    assert e.confidence == pytest.approx(0.95)
+    assert dec.state == "alert"
+    # the classifier runs only within the identification horizon after the trigger
+    horizon = int(CFG.identify_horizon_s * 1e6 // STEP)
+    assert max(clf.calls) == k + CFG.debounce_n - 1 + horizon
+
+
+def test_debounce_n_of_m_with_gaps():
+    # above at 40 and 42 only: 2 of the last 3 at window 42
+    clf = Classifier(lambda i: _probs("M2"))
+    _, events = _run(_scores(100, [40, 42]), clf)
+    assert [(i, e.event, e.motors) for i, e in events] == [
+        (42, "fault", (2,)),
+        (43 + CFG.clear_windows - 1, "clear", ()),
+    ]
+
+
+def test_identification_change_within_the_horizon_gives_one_updated_fault():
+    k = 30
+    trig = k + 1
+    # the classifier first says M1, then (from the window after the trigger) firmly M1+3
+    clf = Classifier(lambda i: _probs("M1", 0.8) if i <= trig else _probs("M1+3", 0.99))
+    _, events = _run(_scores(150, range(k, 150)), clf)
+    assert [e.event for _, e in events] == ["fault", "fault"]
+    (i1, e1), (i2, e2) = events
+    assert i1 == trig and e1.motors == (1,)
+    assert e2.motors == (1, 3) and e2.kind == "prop_loss"
+    assert e2.time_usec - e1.onset_time_usec <= CFG.identify_horizon_s * 1e6
+    assert e2.onset_time_usec == e1.onset_time_usec == T0 + trig * STEP
+    assert trig < i2 <= trig + 5
+
+
+def test_identification_is_not_revised_after_the_horizon():
+    k = 30
+    trig = k + 1
+    clf = Classifier(lambda i: _probs("M1") if i <= trig + 6 else _probs("M1+3", 1.0))
+    _, events = _run(_scores(150, range(k, 150)), clf)
+    assert [(e.event, e.motors) for _, e in events] == [("fault", (1,))]
+
+
+def test_clear_after_clear_windows_back_under_the_threshold():
+    k, end = 40, 80  # above in [40, 80)
+    clf = Classifier(lambda i: _probs("M4"))
+    dec, events = _run(_scores(200, range(k, end)), clf)
+    assert [e.event for _, e in events] == ["fault", "clear"]
+    i_clear, clear = events[1]
+    # the debounce still fires at window 80 (2 of 78..80 above): the first normal window is 81
+    assert i_clear == end + 1 + CFG.clear_windows - 1
+    assert clear.kind is None and clear.motors == () and clear.confidence is None
+    assert clear.onset_time_usec == T0 + (k + 1) * STEP
+    assert dec.state == "normal"
+
+
+def test_a_new_fault_after_clear_alerts_again():
+    clf = Classifier(lambda i: _probs("M2") if i < 150 else _probs("M3"))
+    _, events = _run(_scores(300, [*range(40, 60), *range(200, 230)]), clf)
+    assert [(i, e.event, e.motors) for i, e in events] == [
+        (41, "fault", (2,)),
+        (59 + 2 + CFG.clear_windows - 1, "clear", ()),
+        (201, "fault", (3,)),
+        (229 + 2 + CFG.clear_windows - 1, "clear", ()),
+    ]
+    assert events[2][1].onset_time_usec == T0 + 201 * STEP
+
+
+def test_a_brief_trigger_vetoed_by_a_confident_none_gives_no_event():
+    clf = Classifier(lambda i: _probs("none", 0.95))
+    dec, events = _run(_scores(200, [50, 51, 52]), clf)
+    assert events == []
+    assert clf.calls  # the classifier was asked, and said "no fault"
+    assert dec.state == "normal"  # back to normal after clear_windows, without a "clear" event
+
+
+def test_a_vetoed_but_persistent_anomaly_becomes_unknown():
+    k = 50
+    clf = Classifier(lambda i: _probs("none", 0.95))
+    _, events = _run(_scores(200, range(k, 200)), clf)
+    assert len(events) == 1
+    i, e = events[0]
+    trig = k + CFG.debounce_n - 1
+    assert i == trig + CFG.persist_windows - 1
+    assert e.event == "anomaly" and e.kind == "unknown" and e.motors == ()
+    assert e.onset_time_usec == T0 + trig * STEP
+
+
+def test_an_unsure_classifier_gives_an_unknown_anomaly_after_the_horizon():
+    k = 50
+    clf = Classifier(lambda i: _uniform())
+    _, events = _run(_scores(200, range(k, 200)), clf)
+    assert len(events) == 1
+    i, e = events[0]
+    trig = k + 1
+    horizon = int(CFG.identify_horizon_s * 1e6 // STEP)
+    assert i == trig + horizon + 1  # the first window past the horizon
+    assert e.event == "anomaly" and e.kind == "unknown"
+    assert e.confidence == pytest.approx(1.0 / len(DEFAULT_CLASSES))
+
+
+def test_reset_forgets_a_pending_trigger():
+    clf = Classifier(lambda i: _probs("M1"))
+    dec = Decider(THR, DEFAULT_CLASSES, CFG)
+    assert dec.step(T0, 8.0, clf.at(0)) == []
+    dec.reset()
+    assert dec.step(T0 + STEP, 8.0, clf.at(1)) == []  # only one of the last 3 above
+    assert clf.calls == []
