@@ -8,9 +8,9 @@ STAMP := $(VENV)/.stamp
 setup: $(STAMP)
 
 # Re-installs only when pyproject.toml changes (or the venv is missing).
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -e '.[sim,dev]'
+	$(BIN)/python -m pip install -e '.[sim,train,dev]'
 	touch $@
 
 test: setup
