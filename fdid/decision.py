@@ -48,7 +48,8 @@ class Decider:
 
     def reset(self) -> None:
         self.state = NORMAL
-        self._recent: deque[bool] = deque(maxlen=self.cfg.debounce_m)
+        self._recent: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
+        self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
         self._below_run = 0
@@ -62,13 +63,14 @@ class Decider:
         classifier's probabilities for it (called only when needed)."""
         cfg = self.cfg
         above = bool(score > self.threshold)
-        self._recent.append(above)
-        fired = sum(self._recent) >= cfg.debounce_n
+        self._recent.append((above, time_usec))
+        fired = sum(a for a, _ in self._recent) >= cfg.debounce_n
         if self.state == NORMAL:
             if not fired:
                 return []
             self.state = PENDING
             self._trigger_usec = time_usec
+            self._first_above_usec = min(t for a, t in self._recent if a)
             self._above_run = 0
             self._below_run = 0
             self._probs_sum = None
@@ -113,5 +115,5 @@ class Decider:
             kind=fault_kind,
             motors=cls.motors if cls is not None else (),
             confidence=conf,
-            onset_time_usec=self._trigger_usec,
+            onset_time_usec=self._first_above_usec,
         )

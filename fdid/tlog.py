@@ -36,7 +36,12 @@ class ImuSeries:
 
 
 def scan_frames(data: bytes) -> list[tuple[int, int, int]]:
-    """(msgid, start, end) of every MAVLink frame after a tlog stamp, in file order."""
+    """(msgid, start, end) of every MAVLink frame after a tlog stamp, in file order.
+
+    Records are contiguous, so a frame followed by the next record's magic byte (or the end of
+    the file) is taken as it is; one followed by anything else must pass pymavlink's CRC check,
+    otherwise its magic byte was a stray one in garbage and the scan moves on by one byte."""
+    parser = mav.common().MAVLink(None)
     out: list[tuple[int, int, int]] = []
     i, n = 0, len(data)
     while i + _STAMP + 8 <= n:
@@ -56,9 +61,22 @@ def scan_frames(data: bytes) -> list[tuple[int, int, int]]:
             continue
         if end > n:
             break
+        if end + _STAMP < n and data[end + _STAMP] not in (_V2, _V1) and not _valid(
+            parser, data[j:end]
+        ):
+            i += 1
+            continue
         out.append((msgid, j, end))
         i = end
     return out
+
+
+def _valid(parser, frame: bytes) -> bool:
+    try:
+        parser.decode(bytearray(frame))
+    except Exception:  # pymavlink raises a bare MAVError on a bad CRC
+        return False
+    return True
 
 
 def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:

@@ -88,7 +88,7 @@ def test_identified_prop_loss_alerts_once_at_the_debounced_trigger():
     assert e.event == "fault" and e.kind == "prop_loss"
     assert e.motors == (1, 3) and e.motor_text == "M1+3"
     assert e.time_usec == T0 + i * STEP
-    assert e.onset_time_usec == T0 + (k + CFG.debounce_n - 1) * STEP  # the trigger window
+    assert e.onset_time_usec == T0 + k * STEP  # the first window above the threshold
     assert e.score == 8.0 and e.threshold == THR
     assert e.confidence == pytest.approx(0.95)
     assert dec.state == "alert"
@@ -118,7 +118,7 @@ def test_identification_change_within_the_horizon_gives_one_updated_fault():
     assert i1 == trig and e1.motors == (1,)
     assert e2.motors == (1, 3) and e2.kind == "prop_loss"
     assert e2.time_usec - e1.onset_time_usec <= CFG.identify_horizon_s * 1e6
-    assert e2.onset_time_usec == e1.onset_time_usec == T0 + trig * STEP
+    assert e2.onset_time_usec == e1.onset_time_usec == T0 + k * STEP
     assert trig < i2 <= trig + 5
 
 
@@ -139,7 +139,7 @@ def test_clear_after_clear_windows_back_under_the_threshold():
     # the debounce still fires at window 80 (2 of 78..80 above): the first normal window is 81
     assert i_clear == end + 1 + CFG.clear_windows - 1
     assert clear.kind is None and clear.motors == () and clear.confidence is None
-    assert clear.onset_time_usec == T0 + (k + 1) * STEP
+    assert clear.onset_time_usec == T0 + k * STEP
     assert dec.state == "normal"
 
 
@@ -152,7 +152,7 @@ def test_a_new_fault_after_clear_alerts_again():
         (201, "fault", (3,)),
         (229 + 2 + CFG.clear_windows - 1, "clear", ()),
     ]
-    assert events[2][1].onset_time_usec == T0 + 201 * STEP
+    assert events[2][1].onset_time_usec == T0 + 200 * STEP
 
 
 def test_a_brief_trigger_vetoed_by_a_confident_none_gives_no_event():
@@ -172,7 +172,7 @@ def test_a_vetoed_but_persistent_anomaly_becomes_unknown():
     trig = k + CFG.debounce_n - 1
     assert i == trig + CFG.persist_windows - 1
     assert e.event == "anomaly" and e.kind == "unknown" and e.motors == ()
-    assert e.onset_time_usec == T0 + trig * STEP
+    assert e.onset_time_usec == T0 + k * STEP
 
 
 def test_an_unsure_classifier_gives_an_unknown_anomaly_after_the_horizon():
