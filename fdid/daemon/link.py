@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -112,16 +113,27 @@ class MavTransport:
         return self._read_tcp()
 
     def _read_udp(self) -> list[bytes]:
+        """What ``mavudp.recv`` does, minus its per-datagram bookkeeping for known peers: the
+        peers are recorded so that ``udpin:`` writes go back to them."""
         out: list[bytes] = []
         conn = self.conn
+        recvfrom = conn.port.recvfrom
+        clients = conn.clients
         for _ in range(_MAX_READS):
             try:
-                data = conn.recv()  # records the peer, so that udpin: writes go back to it
+                data, addr = recvfrom(_CHUNK)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                break  # nothing more, or a udpout: peer that is not there (yet)
             except OSError as e:
                 raise LinkLost(f"{self.name}: {e.strerror or e}") from None
-            if not data:
-                break
-            out.append(bytes(data))
+            if conn.udp_server:
+                if addr not in clients:
+                    clients.add(addr)
+                    conn.clients_last_alive[addr] = time.time()
+                    log.info("%s: peer %s:%s", self.name, *addr[:2])
+            elif conn.broadcast:
+                conn.last_address = addr
+            out.append(data)
         return out
 
     def _read_serial(self) -> list[bytes]:
