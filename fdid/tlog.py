@@ -61,8 +61,10 @@ def scan_frames(data: bytes) -> list[tuple[int, int, int]]:
             continue
         if end > n:
             break
-        if end + _STAMP < n and data[end + _STAMP] not in (_V2, _V1) and not _valid(
-            parser, data[j:end]
+        if (
+            end + _STAMP < n
+            and data[end + _STAMP] not in (_V2, _V1)
+            and not _valid(parser, data[j:end])
         ):
             i += 1
             continue
