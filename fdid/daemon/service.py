@@ -309,13 +309,14 @@ class Service:
             self.emit(ev)
 
     def emit(self, ev: Event) -> Event:
-        """Forward one event: alert log, STATUSTEXT and FDID_FAULT on every link, the log."""
+        """Forward one event: STATUSTEXT and FDID_FAULT on every link first (the alert log's
+        fsync takes milliseconds, tens on an SD card), then the alert log, then the log."""
         if ev.wall_time is None:
             ev = dataclasses.replace(ev, wall_time=self.wall_clock())
-        if self.alert_log is not None:
-            self.alert_log.write(ev)
         v = self.tracker.vehicle
         self.outputs.event(ev, v.system_id if v else 0, self.stream.last_rate or None)
+        if self.alert_log is not None:
+            self.alert_log.write(ev)
         severity, text = statustext(ev)
         if ev.event in ("anomaly", "fault"):
             self._alert_text = text
