@@ -151,7 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="fly a propeller loss over UDP and show what a GCS sees")
     demo.add_argument("--seed", type=_non_negative_int, help="default: random")
-    demo.add_argument("--port", type=int, default=14560, help="loopback UDP port (default 14560)")
+    demo.add_argument(
+        "--port",
+        type=int,
+        default=14560,
+        help="ground-station UDP port on 127.0.0.1; the vehicle uses the next (default 14560)",
+    )
+    demo.add_argument("--fault", metavar="MOTORS", help="motors to lose, e.g. 1+3 (default random)")
+    demo.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
     return p
 
 
@@ -260,7 +267,7 @@ def _campaign(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from firmware_sim.demo import run_demo
 
-    return run_demo(seed=args.seed, port=args.port)
+    return run_demo(seed=args.seed, port=args.port, fault=args.fault, models=args.models)
 
 
 def main(argv: list[str] | None = None) -> int:

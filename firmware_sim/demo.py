@@ -1,139 +1,203 @@
-"""``firmware-sim demo``: the simulated F450 flies in real time with a propeller loss of a random
-motor set, streaming MAVLink 2 over loopback UDP to a ground-station listener here, which prints
-what it receives (message rates, then the IMU signature around the fault) and a summary.
+"""``firmware-sim demo`` (``make demo``): the whole chain on loopback, live.
 
-The vehicle never announces the fault: the summary's truth comes from the flight's label file.
+The simulated F450 flies in real time and loses the propellers of a random motor set (seeded;
+``--fault`` chooses) at a moment nobody is told; its MAVLink 2 stream goes over UDP to ``fdid run``
+(a subprocess, with the shipped bundle in ``models/`` or ``--models``), whose alerts go over UDP to
+a ground-station listener here (pymavlink with the fdid dialect) that prints what it receives:
+the daemon's HEARTBEAT, STATUSTEXT and FDID_FAULT. A summary follows: the fault injected at vehicle
+time t, the first alert at +Δ ms, identified as M…, right or wrong.
+
+Δ is measured on the one wall clock the processes share: the STATUSTEXT's arrival at the
+listener minus the wall time of the onset, which the vehicle gives as the departure of its first
+IMU sample after the onset less the vehicle time between the two (see
+:mod:`fdid.bench.vehicle`). The truth comes from the vehicle's label, never from the link.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import random
-import subprocess
+import re
 import sys
 import tempfile
+import threading
 import time
-from collections import Counter
 from pathlib import Path
+from typing import Any
 
-from fdid import mav
-from firmware_sim.faults import MOTOR_NAMES, PROP_LOSS_CLASSES
+SEVERITIES = ["EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG"]
+HOW_TO_GET_MODELS = (
+    "the shipped model bundle (manifest.json, detector.onnx, classifier.onnx) belongs in models/; "
+    "make one with `firmware-sim campaign --flights N --out DIR --seed S`, "
+    "`fdid train --data DIR --out CKPT` and `fdid export --checkpoint CKPT --out models`, "
+    "or give an exported bundle with --models DIR"
+)
 
-DURATION_S = 14.0
+
+def default_models() -> Path:
+    from fdid.daemon.cli_run import default_models_dir
+
+    return default_models_dir()
 
 
-def _motors_text(motors: list[int]) -> str:
-    return "M" + "+".join(map(str, motors)) + " (" + ",".join(MOTOR_NAMES[m] for m in motors) + ")"
+def check_models(path: Path) -> str | None:
+    """None when ``path`` holds a bundle manifest, else what is wrong and how to fix it."""
+    if not (path / "manifest.json").is_file():
+        where = "no such folder" if not path.is_dir() else "no manifest.json in it"
+        return f"no model bundle at {path} ({where}): {HOW_TO_GET_MODELS}"
+    return None
 
 
-def run_demo(seed: int | None = None, port: int = 14560) -> int:
-    """Fly the demo flight and print what a ground station sees; 0 on success."""
+class Printer:
+    """Thread-safe printing of the three parties' lines, stamped relative to the onset."""
+
+    def __init__(self, onset_s: float) -> None:
+        self.lock = threading.Lock()
+        self.onset_wall: float | None = None
+        self.onset_flight_s = onset_s
+        self._status_key = ""
+        self._boot_usec = 0
+
+    def say(self, who: str, text: str) -> None:
+        with self.lock:
+            print(f"  {who:<8} {text}", flush=True)
+
+    def _stamp(self, wall: float) -> str:
+        if self.onset_wall is None:
+            ms = int(wall * 1e3) % 1000
+            return time.strftime("%H:%M:%S", time.localtime(wall)) + f".{ms:03d}"
+        return f"onset {(wall - self.onset_wall) * 1e3:+7.1f} ms"
+
+    def vehicle(self, line: dict[str, Any]) -> None:
+        ev = line.get("event")
+        if ev == "start":
+            self._boot_usec = int(line["boot_time_usec"])
+        elif ev == "tick":
+            t = (line["time_usec"] - self._boot_usec) / 1e6
+            self.say("vehicle", f"t={t:5.1f} s  altitude {line['alt_m']:6.2f} m  tilt "
+                     f"{line['tilt_deg']:5.1f}°")  # fmt: skip
+        elif ev == "onset":
+            self.onset_wall = float(line["onset_wall"])
+            t = (line["onset_time_usec"] - self._boot_usec) / 1e6
+            self.say("vehicle", f"t={t:5.2f} s  ** propeller loss injected ** "
+                     "(the vehicle says nothing about it)")  # fmt: skip
+
+    def status(self, text: str) -> None:
+        key = re.sub(r"\d+", "#", text)
+        if key != self._status_key:
+            self._status_key = key
+            self.say("fdid", f"STATUS={text}")
+
+    def message(self, r: Any) -> None:
+        stamp = self._stamp(r.wall)
+        if r.type == "HEARTBEAT":
+            self.say("gcs", f"{stamp}  HEARTBEAT  fdid online: system {r.src[0]} component "
+                     f"{r.src[1]} (onboard controller)")  # fmt: skip
+        elif r.type == "STATUSTEXT":
+            sev = SEVERITIES[r.severity] if r.severity is not None and r.severity < 8 else "?"
+            self.say("gcs", f"{stamp}  STATUSTEXT {sev}: {r.text}")
+        else:
+            f = r.fault
+            motors = "M" + "+".join(map(str, f["motors"])) if f["motors"] else "-"
+            conf = "" if f["confidence"] is None else f" confidence {f['confidence']:.2f}"
+            score = ""
+            if f["score"] is not None and f["threshold"] is not None:
+                score = f" score {f['score']:.3g} > {f['threshold']:.3g}"
+            t = (f["time_usec"] - self._boot_usec) / 1e6
+            self.say("gcs", f"{stamp}  FDID_FAULT {f['event']} {f['kind'] or '-'} {motors}"
+                     f"{conf}{score} (window ending t={t:.3f} s)")  # fmt: skip
+
+
+def run_demo(
+    seed: int | None = None,
+    port: int = 14560,
+    fault: str | None = None,
+    models: str | Path | None = None,
+) -> int:
+    """Fly the demo flight through the chain and print what a ground station sees; 0 on success
+    (the chain ran and an alert arrived, whether the identification was right or not)."""
+    import random
+
+    from fdid.bench.loopback import ChainError, FlightSpec, fly, motors_text
+    from fdid.bundle import MANIFEST
+    from firmware_sim.faults import parse_motor_set
+
+    models_path = Path(models) if models else default_models()
+    problem = check_models(models_path)
+    if problem:
+        print(f"demo: error: {problem}", file=sys.stderr)
+        return 2
+    chosen = parse_motor_set(fault) if fault else None
     seed = random.SystemRandom().randrange(1, 10_000) if seed is None else seed
-    rnd = random.Random(seed)
-    motors = list(rnd.choice(PROP_LOSS_CLASSES))
-    onset = round(rnd.uniform(7.0, 10.0), 2)
-    mission = rnd.choice(["hover", "waypoints", "velocity"])
-    listener = mav.mavutil().mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    spec = FlightSpec.random(seed, chosen)
+    assert spec.motors is not None
+    out = Printer(spec.at)
+    print(
+        f"demo: seed {seed}: the simulated F450 flies a {spec.mission} mission in real time "
+        f"(wind {spec.wind_ms:g} m/s) and loses propellers at a moment nobody is told."
+    )
+    print(
+        f"demo: vehicle --udp:{port + 1}--> fdid run ({models_path}) --udp:{port}--> "
+        "ground station (this terminal), all on 127.0.0.1"
+    )
+
+    def ready(seconds: float) -> None:
+        out.say("fdid", f"READY=1 after {seconds:.2f} s (link open, models loaded)")
+
     with tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp:
-        record = Path(tmp) / "demo.tlog"
-        cmd = [
-            sys.executable,
-            "-m",
-            "firmware_sim.cli",
-            "fly",
-            "--mission",
-            mission,
-            "--fault",
-            "+".join(map(str, motors)),
-            "--at",
-            str(onset),
-            "--seed",
-            str(seed),
-            "--duration",
-            str(DURATION_S),
-            "--realtime",
-            "--wind",
-            "3",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--record",
-            str(record),
-        ]
-        print(
-            f"demo: seed {seed}; the simulated F450 flies a {mission} mission in real time and "
-            f"streams MAVLink 2 to udp:127.0.0.1:{port}"
-        )
-        print("demo: a propeller loss will be injected at a moment the ground station is not told")
-        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        imu: list[tuple[int, tuple[float, ...]]] = []
-        counts: Counter[str] = Counter()
-        window: Counter[str] = Counter()
-        texts: list[str] = []
-        tick = time.monotonic()
         try:
-            while sim.poll() is None or (m := listener.recv_msg()) is not None:
-                m = listener.recv_match(blocking=True, timeout=0.2)
-                if m is not None:
-                    kind = m.get_type()
-                    counts[kind] += 1
-                    window[kind] += 1
-                    if kind == "HIGHRES_IMU":
-                        imu.append(
-                            (m.time_usec, (m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc))
-                        )
-                    elif kind == "STATUSTEXT":
-                        texts.append(m.text)
-                now = time.monotonic()
-                if now - tick >= 2.0:
-                    rates = ", ".join(
-                        f"{k} {v / (now - tick):.0f}/s" for k, v in sorted(window.items())
-                    )
-                    print(f"  gcs <- {rates}")
-                    window.clear()
-                    tick = now
-        finally:
-            if sim.poll() is None:
-                sim.terminate()
-            out, err = sim.communicate(timeout=10)
-            listener.close()
-        if sim.returncode != 0:
-            print(f"demo: the simulator failed: {err.strip().splitlines()[-1:]}", file=sys.stderr)
+            r = fly(
+                spec,
+                models_path,
+                Path(tmp),
+                on_message=out.message,
+                on_vehicle=out.vehicle,
+                on_status=out.status,
+                on_ready=ready,
+                ports=(port, port + 1),
+            )
+        except ChainError as e:
+            print(f"demo: error: {e}", file=sys.stderr)
             return 1
-        label = json.loads(record.with_suffix(".json").read_text())
-    _print_signature(imu, label)
-    onset_usec = label["fault"]["onset_time_usec"]
+        except OSError as e:
+            print(f"demo: error: {e} (is port {port} or {port + 1} in use? try --port)",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+    label = r.label
     print()
     print("summary")
+    onset_s = label["fault"]["onset_s"]
     print(
-        f"  fault injected : propeller loss {_motors_text(motors)} at vehicle time "
-        f"{onset_usec / 1e6:.3f} s (flight time {onset:.2f} s)"
+        f"  fault injected : propeller loss {motors_text(r.truth)} at vehicle time "
+        f"{r.onset_time_usec / 1e6:.3f} s ({onset_s:.2f} s into the flight)"
     )
-    print(f"  vehicle        : {out.strip()}")
-    print(
-        f"  ground station : received {sum(counts.values())} messages "
-        f"({', '.join(f'{k} {v}' for k, v in counts.most_common(6))})"
-    )
-    silent = "nothing: the autopilot streams IMU data but says nothing of the fault"
-    print(f"  fault reported : {'; '.join(texts) if texts else silent}")
-    return 0
-
-
-def _print_signature(imu: list[tuple[int, tuple[float, ...]]], label: dict) -> None:
-    onset = label["fault"]["onset_time_usec"]
-    if onset is None or not imu:
-        return
-    print()
-    print("IMU signature around the fault, as the ground station received it (HIGHRES_IMU):")
-    print("   t-onset   p deg/s  q deg/s  r deg/s   ax m/s2  ay m/s2  az m/s2")
-    step_us = 50_000
-    for rel in range(-500_000, 1_000_001, step_us):
-        near = [s for t, s in imu if abs(t - (onset + rel)) <= 2_500]
-        if not near:
-            continue
-        g, a = near[0][:3], near[0][3:]
-        mark = "  <- onset" if rel == 0 else ""
+    first = r.first_alert
+    if first is None:
+        print("  first alert    : NONE arrived at the ground station")
+        print("demo: error: the daemon raised no alert for this propeller loss", file=sys.stderr)
+        return 1
+    parts = r.latency_parts_ms or {}
+    print(f'  first alert    : +{r.latency_ms:.1f} ms after the onset: "{first.text}"')
+    if parts:
         print(
-            f"  {rel / 1000:+7.0f} ms {math.degrees(g[0]):8.1f} {math.degrees(g[1]):8.1f} "
-            f"{math.degrees(g[2]):8.1f}  {a[0]:8.2f} {a[1]:8.2f} {a[2]:8.2f}{mark}"
+            f"                   (the deciding window ends {parts['model_ms']:+.1f} ms after the "
+            f"onset in vehicle time; {parts['wire_ms']:.1f} ms from its last sample leaving the "
+            "vehicle to the STATUSTEXT arriving)"
         )
+    if r.early_alerts:
+        print(f"  false alarms   : {len(r.early_alerts)} alert(s) before the onset")
+    got = r.identified
+    conf = next((a.fault["confidence"] for a in reversed(r.alerts) if a.motors == got), None)
+    pct = "" if conf is None or not math.isfinite(conf) else f", {100 * conf:.0f} % confident"
+    verdict = "RIGHT" if r.right else f"WRONG (truth {motors_text(r.truth)})"
+    what = motors_text(got) if got else "no motors named (cause unknown)"
+    print(f"  identified as  : {what}{pct}: {verdict}")
+    if r.first_identified and r.first_identified != got:
+        print(f"                   (first named {motors_text(r.first_identified)}, then revised)")
+    mem = r.memory_mb.get("VmHWM") or r.memory_mb.get("VmRSS")
+    print(
+        f"  daemon         : READY {r.ready_s:.2f} s after start"
+        + (f", peak RSS {mem:.0f} MB" if mem else "")
+        + f", stopped cleanly on SIGTERM in {r.daemon_stop_s or 0:.2f} s"
+    )
+    print(f"  bundle         : {models_path / MANIFEST}")
+    return 0

@@ -1,0 +1,5 @@
+import sys
+
+from fdid.bench.run import main
+
+sys.exit(main())
