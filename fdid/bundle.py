@@ -49,6 +49,7 @@ class Bundle:
     classes: tuple[FaultClass, ...]
     detector: Any  # onnxruntime.InferenceSession
     classifier: Any
+    fault_threshold: float | None = None  # classifier trigger (fault evidence), if any
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised float32 windows → (B, D) error vectors."""
@@ -93,6 +94,8 @@ def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
         decision = DecisionConfig(**{k: v for k, v in m["decision"].items() if k in known})
         classes = tuple(parse_class(c) for c in m["classifier"]["classes"])
         threshold = float(det["threshold"])
+        ft = m["classifier"].get("fault_threshold")
+        fault_threshold = None if ft is None else float(ft)
     except BundleError:
         raise
     except (KeyError, TypeError, ValueError) as e:
@@ -130,6 +133,7 @@ def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
         classes,
         detector,
         classifier,
+        fault_threshold,
     )
 
 

@@ -1,5 +1,10 @@
-"""From window scores to events: the debounced threshold, the classifier's verdict and the
+"""From window scores to events: the debounced thresholds, the classifier's verdict and the
 one-alert-per-event logic, as a small state machine over vehicle time.
+
+Two detectors can trigger, each debounced N of M with its own threshold chosen for half the
+false-alarm budget: the unsupervised AutoEnc's Mahalanobis score (any anomaly), and, when the
+bundle has one, the classifier's fault evidence ``log P(fault) - log P(no fault)`` (the known
+faults, which it sees within tens of milliseconds while the reconstruction error is still small).
 
 The daemon, ``fdid replay`` and ``fdid eval`` all drive this same :class:`Decider`; they differ only
 in where scores and class probabilities come from (live ONNX calls or precomputed batches).
@@ -21,7 +26,8 @@ from fdid.events import Event
 class DecisionConfig:
     """How scores become alerts; chosen at training time and carried in the bundle's manifest."""
 
-    target_false_alarms_per_hour: float = 0.05
+    target_false_alarms_per_hour: float = 0.05  # shared equally by the two detectors
+    classifier_trigger: bool = True  # the classifier's fault evidence may trigger as well
     debounce_n: int = 2
     debounce_m: int = 3
     min_confidence: float = 0.7  # classifier probability needed to name a fault
@@ -38,17 +44,25 @@ class Decider:
     """Feed it one window at a time with :meth:`step`; it returns the events to send."""
 
     def __init__(
-        self, threshold: float, classes: tuple[FaultClass, ...], cfg: DecisionConfig
+        self,
+        threshold: float,
+        classes: tuple[FaultClass, ...],
+        cfg: DecisionConfig,
+        fault_threshold: float | None = None,
     ) -> None:
         self.threshold = float(threshold)
+        self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
         self.classes = classes
         self.cfg = cfg
         self._none = next((i for i, c in enumerate(classes) if c.kind == "none"), None)
+        if self.fault_threshold is not None and self._none is None:
+            raise ValueError("a classifier trigger needs a 'none' class")
         self.reset()
 
     def reset(self) -> None:
         self.state = NORMAL
         self._recent: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
+        self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
         self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
@@ -60,17 +74,27 @@ class Decider:
 
     def step(self, time_usec: int, score: float, classify: Callable[[], np.ndarray]) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score, and a function giving the
-        classifier's probabilities for it (called only when needed)."""
+        classifier's probabilities for it (called every window when the classifier is a trigger
+        too, otherwise only from a trigger on)."""
         cfg = self.cfg
         above = bool(score > self.threshold)
         self._recent.append((above, time_usec))
-        fired = sum(a for a, _ in self._recent) >= cfg.debounce_n
+        fired_ae = sum(a for a, _ in self._recent) >= cfg.debounce_n
+        probs = None
+        fired_cls = False
+        if self.fault_threshold is not None:
+            probs = np.asarray(classify(), np.float64)
+            above_cls = bool(fault_evidence(probs, self._none) > self.fault_threshold)
+            self._recent_cls.append((above_cls, time_usec))
+            fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.debounce_n
+        fired = fired_ae or fired_cls
         if self.state == NORMAL:
             if not fired:
                 return []
             self.state = PENDING
             self._trigger_usec = time_usec
-            self._first_above_usec = min(t for a, t in self._recent if a)
+            firsts = [t for a, t in (*self._recent, *self._recent_cls) if a]
+            self._first_above_usec = min(firsts)
             self._above_run = 0
             self._below_run = 0
             self._probs_sum = None
@@ -80,7 +104,7 @@ class Decider:
         self._below_run = 0 if fired else self._below_run + 1
         within = time_usec - self._trigger_usec <= cfg.identify_horizon_s * 1e6
         if within:
-            p = np.asarray(classify(), np.float64)
+            p = probs if probs is not None else np.asarray(classify(), np.float64)
             self._probs_sum = p if self._probs_sum is None else self._probs_sum + p
             self._n_probs += 1
         if self._probs_sum is not None and (within or not self._alerted):
@@ -95,7 +119,7 @@ class Decider:
                     self._alerted = True
             elif not self._alerted:
                 vetoed = best == self._none and conf >= cfg.veto_confidence
-                if fired and (self._above_run >= cfg.persist_windows or not (vetoed or within)):
+                if fired_ae and (self._above_run >= cfg.persist_windows or not (vetoed or within)):
                     events.append(self._event("anomaly", time_usec, score, "unknown", None, conf))
                     self._alerted = True
         if self._alerted:
@@ -117,3 +141,15 @@ class Decider:
             confidence=conf,
             onset_time_usec=self._first_above_usec,
         )
+
+
+def fault_evidence(probs: np.ndarray, none_index: int) -> float:
+    """``log P(any fault) - log P(no fault)`` from class probabilities (clipped, finite)."""
+    p_none = min(max(float(probs[none_index]), 1e-9), 1.0 - 1e-9)
+    return float(np.log1p(-p_none) - np.log(p_none))
+
+
+def fault_evidence_batch(probs: np.ndarray, none_index: int) -> np.ndarray:
+    """(N, K) probabilities → (N,) evidence, as :func:`fault_evidence`."""
+    p_none = np.clip(probs[:, none_index].astype(np.float64), 1e-9, 1.0 - 1e-9)
+    return np.log1p(-p_none) - np.log(p_none)

@@ -57,7 +57,7 @@ class Pipeline:
         """Forget everything (vehicle reboot, landing, a new flight)."""
         b = self.bundle
         self.resampler = Resampler(b.rate_hz, self.config.max_gap_s)
-        self.decider = Decider(b.threshold, b.classes, b.decision)
+        self.decider = Decider(b.threshold, b.classes, b.decision, b.fault_threshold)
         self._buf: deque[np.ndarray] = deque(maxlen=b.window)
         self._generation = self.resampler.generation
         self._since_window = -1
@@ -92,8 +92,12 @@ class Pipeline:
         self._last_score = score
         self.stats["windows"] += 1
 
-        def classify() -> np.ndarray:
-            self.stats["classified"] += 1
-            return b.probabilities(x)[0]
+        memo: list[np.ndarray] = []
+
+        def classify() -> np.ndarray:  # at most one classifier run per window
+            if not memo:
+                self.stats["classified"] += 1
+                memo.append(b.probabilities(x)[0])
+            return memo[0]
 
         return self.decider.step(t_usec, score, classify)

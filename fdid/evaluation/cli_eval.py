@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     summary = metrics.summarise(outcomes)
     out = Path(args.report)
     out.mkdir(parents=True, exist_ok=True)
-    figures.roc(outcomes, summary["detection"]["window_roc_auc"], out / "roc.png")
+    figures.roc(outcomes, out / "roc.png")
     conf = summary["identification"].pop("confusion_at_300ms")
     figures.confusion(conf["truth"], conf["pred"], conf["labels"], out / "confusion.png")
     loss = [o for o in outcomes if o.cls.kind == "prop_loss"]

@@ -18,17 +18,20 @@ def _plt():
     return plt
 
 
-def roc(outcomes: list[FlightOutcome], auc: float | None, path: Path) -> None:
-    from sklearn.metrics import roc_curve
+def roc(outcomes: list[FlightOutcome], path: Path) -> None:
+    from sklearn.metrics import roc_auc_score, roc_curve
 
     plt = _plt()
     lab = np.concatenate([o.roc_label for o in outcomes])
-    sc = np.concatenate([o.scores for o in outcomes])
     sel = lab >= 0
     fig, ax = plt.subplots(figsize=(4.5, 4))
-    if len(set(lab[sel])) == 2:
+    for name, text in (("detection", "combined detector"), ("scores", "AutoEnc + Mahalanobis")):
+        if len(set(lab[sel])) != 2:
+            break
+        sc = np.concatenate([getattr(o, name) for o in outcomes])
         fpr, tpr, _ = roc_curve(lab[sel], sc[sel])
-        ax.plot(fpr, tpr, label=f"AutoEnc + Mahalanobis (AUC {auc:.4f})")
+        a = roc_auc_score(lab[sel], sc[sel])
+        ax.plot(fpr, tpr, label=f"{text} (AUC {a:.4f})")
     ax.plot([0, 1], [0, 1], "k:", lw=0.8)
     ax.set(
         xlabel="false positive rate (normal windows)",

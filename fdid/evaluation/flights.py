@@ -10,7 +10,7 @@ import numpy as np
 from fdid.bundle import Bundle
 from fdid.classes import FaultClass
 from fdid.dataset import FlightData
-from fdid.decision import Decider
+from fdid.decision import Decider, fault_evidence_batch
 from fdid.events import Event
 
 ROC_FROM_S, ROC_TO_S = 0.05, 1.0  # fault windows for the ROC: ending in this span after onset
@@ -30,7 +30,8 @@ class FlightOutcome:
     mission: str
     events: list[Event]
     end_usec: np.ndarray  # (N,) window end times
-    scores: np.ndarray  # (N,)
+    scores: np.ndarray  # (N,) AutoEnc Mahalanobis scores
+    detection: np.ndarray  # (N,) combined detection score: > 1 where either detector is above
     roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
     false_alarms: int = 0
     first_alert_usec: int | None = None
@@ -52,12 +53,19 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
     scores = np.concatenate(
         [bundle.scores(xn[i : i + 2048]) for i in range(0, len(xn), 2048)] or [np.zeros(0)]
     )
-    decider = Decider(bundle.threshold, bundle.classes, bundle.decision)
+    probs = np.concatenate(
+        [bundle.probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
+        or [np.zeros((0, len(bundle.classes)), np.float32)]
+    )
+    detection = scores / bundle.threshold
+    if bundle.fault_threshold is not None:
+        none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
+        evidence = fault_evidence_batch(probs, none) / max(bundle.fault_threshold, 1e-3)
+        detection = np.maximum(detection, evidence)
+    decider = Decider(bundle.threshold, bundle.classes, bundle.decision, bundle.fault_threshold)
     events: list[Event] = []
     for i in range(len(scores)):
-        events += decider.step(
-            int(t[i]), float(scores[i]), lambda i=i: bundle.probabilities(xn[i : i + 1])[0]
-        )
+        events += decider.step(int(t[i]), float(scores[i]), lambda i=i: probs[i])
     onset = flight.onset_usec
     label = np.full(len(t), -1, np.int8)
     if onset is None:
@@ -79,6 +87,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         events,
         t,
         scores,
+        detection,
         label,
     )
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
@@ -96,8 +105,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
             out.ident_at[d] = _name(in_force[-1]) if in_force else None
             j = np.searchsorted(t, cutoff, side="right") - 1
             if j >= 0 and t[j] >= onset:
-                p = bundle.probabilities(xn[j : j + 1])[0]
-                out.window_pred_at[d] = bundle.classes[int(np.argmax(p))].name
+                out.window_pred_at[d] = bundle.classes[int(np.argmax(probs[j]))].name
             else:
                 out.window_pred_at[d] = None
     return out

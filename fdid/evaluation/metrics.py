@@ -26,9 +26,13 @@ def _scored_fault(o: FlightOutcome) -> bool:
 def summarise(outcomes: list[FlightOutcome]) -> dict:
     """The report's metrics from every test flight's outcome."""
     labels = np.concatenate([o.roc_label for o in outcomes if _keep_roc(o)])
-    scores = np.concatenate([o.scores for o in outcomes if _keep_roc(o)])
     sel = labels >= 0
-    auc = float(roc_auc_score(labels[sel], scores[sel])) if len(set(labels[sel])) == 2 else None
+    two = len(set(labels[sel])) == 2
+    aucs = {}
+    for name in ("detection", "scores"):
+        s = np.concatenate([getattr(o, name) for o in outcomes if _keep_roc(o)])
+        aucs[name] = float(roc_auc_score(labels[sel], s[sel])) if two else None
+    auc = aucs["detection"]
     hours = sum(o.normal_hours for o in outcomes)
     fa = sum(o.false_alarms for o in outcomes)
     fa_missions = Counter(o.mission for o in outcomes if o.false_alarms)
@@ -40,6 +44,7 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
         "normal_flight_hours": round(hours, 3),
         "detection": {
             "window_roc_auc": auc,
+            "window_roc_auc_autoenc_only": aucs["scores"],
             "prop_loss_flights": len(loss),
             "prop_loss_detected": sum(o.first_alert_usec is not None for o in loss),
             "delay_ms_median": _pct(delays, 50),

@@ -27,7 +27,7 @@ class DataConfig:
     max_normal_windows: int = 60000
     classify_after_s: float = 0.6  # classifier windows end within this long after onset
     partial_max_factor: float = 0.7  # partial losses milder than this are not a class example
-    none_share: float = 0.15  # share of "no fault" windows in the classifier's training set
+    none_share: float = 0.5  # share of "no fault" windows in the classifier's training set
 
 
 @dataclass(frozen=True)

@@ -109,6 +109,8 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "model": "DCLNN",
             "config": cfg.dclnn.as_dict(),
             "classes": state["classes"],
+            "fault_threshold": state.get("fault_threshold"),
+            "fault_threshold_choice": state.get("fault_threshold_choice"),
         },
         "training": {
             "seed": cfg.seed,

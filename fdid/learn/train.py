@@ -15,6 +15,7 @@ from torch import nn
 
 from fdid.classes import DEFAULT_CLASSES
 from fdid.dataset import FlightData, split_flights
+from fdid.decision import fault_evidence_batch
 from fdid.learn.config import OptimConfig, TrainConfig
 from fdid.learn.data import classifier_windows, normal_windows
 from fdid.learn.models import AutoEnc, Dclnn
@@ -123,6 +124,14 @@ def _errors(ae: AutoEnc, x: np.ndarray) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 2 * ae.cfg.channels))
 
 
+def _probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(x), 4096):
+            out.append(torch.softmax(net(torch.from_numpy(x[i : i + 4096])), dim=1).numpy())
+    return np.concatenate(out) if out else np.zeros((0, net.cfg.n_classes), np.float32)
+
+
 @dataclass
 class TrainResult:
     autoenc: AutoEnc
@@ -163,7 +172,8 @@ def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
         if len(x)
     ]
     hours = sum(f.normal_duration_s() for f in val_f) / 3600.0
-    choice = select_threshold(deb, hours, d.target_false_alarms_per_hour)
+    budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
+    choice = select_threshold(deb, hours, budget)
     log.info(
         "threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
         choice.threshold,
@@ -202,12 +212,31 @@ def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
         cfg.seed + 1,
         metric=accuracy,
     )
+    fault_choice = None
+    if d.classifier_trigger:
+        none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
+        deb_c = [
+            debounced(
+                fault_evidence_batch(_probs(net, norm.apply(x)), none), d.debounce_n, d.debounce_m
+            )
+            for x in per_flight
+            if len(x)
+        ]
+        fault_choice = select_threshold(deb_c, hours, budget)
+        log.info(
+            "classifier trigger: fault evidence threshold %.3f (empirical %.3f, tail %.3f)",
+            fault_choice.threshold,
+            fault_choice.empirical,
+            fault_choice.extrapolated,
+        )
     state = {
         "normalisation": norm.as_dict(),
         "mahalanobis_mean": maha.mean_.tolist(),
         "mahalanobis_inv_cov": maha.inv_cov_.tolist(),
         "threshold": choice.threshold,
         "threshold_choice": choice.__dict__,
+        "fault_threshold": None if fault_choice is None else fault_choice.threshold,
+        "fault_threshold_choice": None if fault_choice is None else fault_choice.__dict__,
         "classes": [c.name for c in DEFAULT_CLASSES],
         "history": {"autoenc": ae_hist, "dclnn": cl_hist},
         "flights": {
