@@ -121,12 +121,12 @@ def run_demo(
     from fdid.bundle import MANIFEST
     from firmware_sim.faults import parse_motor_set
 
+    chosen = parse_motor_set(fault) if fault else None
     models_path = Path(models) if models else default_models()
     problem = check_models(models_path)
     if problem:
         print(f"demo: error: {problem}", file=sys.stderr)
         return 2
-    chosen = parse_motor_set(fault) if fault else None
     seed = random.SystemRandom().randrange(1, 10_000) if seed is None else seed
     spec = FlightSpec.random(seed, chosen)
     assert spec.motors is not None

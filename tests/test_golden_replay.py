@@ -1,0 +1,79 @@
+"""The golden replay: a short flight recorded by our simulator (``tests/data/golden/*.tlog``,
+committed) through ``fdid replay --json`` with the shipped bundle gives exactly the committed
+alerts: the same events, kinds, motors and times; scores and confidences to a tolerance.
+
+The expected alerts belong to one bundle: when ``models/`` is retrained its sha256 changes and
+this test skips, saying so, until ``python -m fdid.bench.golden`` regenerates the expected file.
+``FDID_GOLDEN_MODELS=DIR`` and ``FDID_GOLDEN_DIR=DIR`` point it at another bundle and folder
+(e.g. one made with ``python -m fdid.bench.golden --models DIR --dir DIR``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from fdid.bench.golden import FORMAT, bundle_sha256, compare, replay_json
+from fdid.bundle import sha256_file
+
+REPO = Path(__file__).resolve().parent.parent
+GOLDEN = Path(os.environ.get("FDID_GOLDEN_DIR", REPO / "tests" / "data" / "golden"))
+MODELS = Path(os.environ.get("FDID_GOLDEN_MODELS", REPO / "models"))
+EXPECTED = sorted(GOLDEN.glob("*.expected.json"))
+NO_EXPECTED = (
+    f"no expected alerts in {GOLDEN} yet (made with the shipped bundle by "
+    "`python -m fdid.bench.golden`)"
+)
+
+
+def test_golden_tlogs_are_small_and_present():
+    tlogs = sorted(GOLDEN.glob("*.tlog"))
+    assert tlogs, f"no golden tlog in {GOLDEN}"
+    for t in tlogs:
+        assert t.stat().st_size < 400_000, f"{t} is too big for the repository"
+        assert t.with_suffix(".json").is_file(), f"{t}: its label is missing"
+
+
+@pytest.mark.parametrize(
+    "expected", EXPECTED or [None], ids=[p.name.split(".")[0] for p in EXPECTED] or ["none"]
+)
+def test_golden_replay_gives_the_expected_alerts(expected: Path | None):
+    if expected is None:
+        pytest.skip(NO_EXPECTED)
+    exp = json.loads(expected.read_text())
+    assert exp["format"] == FORMAT
+    tlog = expected.parent / exp["tlog"]
+    assert sha256_file(tlog) == exp["tlog_sha256"], (
+        f"{tlog} changed without its expected alerts: run python -m fdid.bench.golden"
+    )
+    if not (MODELS / "manifest.json").is_file():
+        pytest.skip(f"no model bundle at {MODELS} (the golden alerts need the shipped bundle)")
+    sha = bundle_sha256(MODELS)
+    if sha != exp["bundle_sha256"]:
+        pytest.skip(
+            f"{MODELS} is not the bundle {expected.name} was made with (manifest sha256 "
+            f"{sha[:12]}…, expected {exp['bundle_sha256'][:12]}…): after retraining, regenerate "
+            "with `python -m fdid.bench.golden` and commit the new expected file"
+        )
+    got = replay_json(tlog, MODELS)
+    problems = compare(got, exp["events"])
+    assert not problems, "; ".join(problems) + f"\ngot: {json.dumps(got)}"
+    # and what is certain whatever the bundle: nothing about the time before the onset
+    onset = exp["truth"]["onset_time_usec"]
+    assert all(e["time_usec"] >= onset for e in got if e["event"] in ("anomaly", "fault"))
+
+
+@pytest.mark.skipif(not EXPECTED, reason=NO_EXPECTED)
+def test_compare_catches_differences():
+    exp = json.loads(EXPECTED[0].read_text())["events"]
+    assert compare(exp, exp) == []
+    if exp:
+        moved = [dict(exp[0], time_usec=exp[0]["time_usec"] + 10_000), *exp[1:]]
+        assert any("time_usec" in p for p in compare(moved, exp))
+        if exp[0]["score"] is not None:
+            nudged = [dict(exp[0], score=exp[0]["score"] * (1 + 1e-5)), *exp[1:]]
+            assert compare(nudged, exp) == []  # within tolerance
+    assert compare(exp + exp[:1], exp) if exp else compare([{}], exp)
