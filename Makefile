@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup test test-fast lint format demo clean
+.PHONY: setup test test-fast lint format demo models evaluate clean
 
 setup: $(STAMP)
 
@@ -29,6 +29,22 @@ format: setup
 
 demo: setup
 	$(BIN)/firmware-sim demo
+
+# The shipped bundle in models/: the default campaign, the default recipe, export (see
+# models/README.md). Campaigns are resumable; each step can be re-run on its own.
+CAMPAIGNS := data/campaigns
+models: setup
+	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
+	$(BIN)/fdid train --data $(CAMPAIGNS)/train --out data/checkpoints/default
+	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
+
+# The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)
+evaluate: setup
+	$(BIN)/firmware-sim campaign --flights 340 --seed 2000 --duration 30 --out $(CAMPAIGNS)/test
+	$(BIN)/firmware-sim campaign --flights 240 --seed 3000 --duration 150 --kinds none \
+		--out $(CAMPAIGNS)/test-normal
+	$(BIN)/fdid eval --data $(CAMPAIGNS)/test --data $(CAMPAIGNS)/test-normal --models models \
+		--report data/reports/default --baselines svm,minirocket --train-data $(CAMPAIGNS)/train
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache

@@ -150,3 +150,53 @@ def test_eval_writes_report_and_refuses_training_data(
     for fig in ("roc.png", "confusion.png", "delays.png", "scores.png"):
         assert (rep / fig).stat().st_size > 1000
     assert "# fdid evaluation report" in (rep / "report.md").read_text()
+
+
+def test_training_is_deterministic_for_a_seed(
+    tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path
+) -> None:
+    recipe = tiny_checkpoint.parent / "recipe.yaml"  # the one the fixture trained with
+    again = tmp_path / "again"
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(tiny_campaign),
+                "--out",
+                str(again),
+                "--config",
+                str(recipe),
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+    a = json.loads((tiny_checkpoint / "state.json").read_text())
+    b = json.loads((again / "state.json").read_text())
+    assert a["threshold"] == b["threshold"] and a["fault_threshold"] == b["fault_threshold"]
+    assert a["mahalanobis_mean"] == b["mahalanobis_mean"]
+    assert [r["val_loss"] for r in a["history"]["dclnn"]] == [
+        r["val_loss"] for r in b["history"]["dclnn"]
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("data: {windw: 25}", "unknown config key 'data.windw'"),
+        ("data: {window: twenty}", "'data.window': expected int"),
+        ("optim_autoenc: {epochs: 1.5}", "'optim_autoenc.epochs': expected an integer"),
+        ("data: {channels: [accel, baro]}", "data.channels"),
+        ("seed: [1]", "'seed': expected int"),
+    ],
+)
+def test_recipe_errors_name_the_key(tmp_path: Path, text: str, message: str) -> None:
+    from fdid.errors import ConfigError
+    from fdid.learn.config import load_config
+
+    f = tmp_path / "r.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        load_config(f)
