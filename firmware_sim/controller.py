@@ -2,6 +2,10 @@
 with a thrust mixer for Quad-X, written as lean scalar Python because it runs at ≥ 250 Hz inside
 campaigns that must go at ≥ 50× real time.
 
+Roll and pitch follow an input-shaped attitude target (bounded angular rate and acceleration, its
+rate and acceleration fed forward), so that stepped set-points do not overshoot through the motors'
+lag; yaw acts about the body z axis only, so a heading demand never turns into roll or pitch.
+
 The controller knows only the nominal mass; payload changes are taken up by the vertical-velocity
 integrator, as on a real autopilot. It reads true state (no estimator is simulated).
 """
@@ -33,13 +37,21 @@ class ControllerConfig:
     max_speed_xy_ms: float = 6.0
     max_speed_z_ms: float = 3.0
     max_tilt_rad: float = math.radians(40.0)
-    att_p: float = 6.0
+    att_p: float = 6.0  # P on (attitude target - attitude), 1/s
+    # input shaping of the roll/pitch set-point (ArduPilot's square-root controller): the attitude
+    # target follows the set-point with this time constant near it, and with angular acceleration
+    # bounded by att_accel_max farther out, so that a stepped set-point (a reversed horizontal
+    # demand) becomes a smooth manoeuvre the motors (~60 ms lag) can fly without overshoot
+    att_input_tc_s: float = 0.15
+    att_accel_max_rads2: float = 30.0
     yaw_p: float = 3.0
     max_rate_rp_rads: float = math.radians(250.0)
     max_rate_yaw_rads: float = math.radians(220.0)
-    rate_p: tuple[float, float, float] = (14.0, 14.0, 8.0)
+    # rate loop: P and I on the rate error, D on the angular acceleration (rad/s² per rad/s²); with
+    # ~60 ms of motor lag, P 25 and D 0.5 give a damping ratio near 0.6
+    rate_p: tuple[float, float, float] = (25.0, 25.0, 8.0)
     rate_i: tuple[float, float, float] = (6.0, 6.0, 3.0)
-    rate_d: tuple[float, float, float] = (0.02, 0.02, 0.0)  # s
+    rate_d: tuple[float, float, float] = (0.5, 0.5, 0.0)
     rate_i_limit: float = 2.0  # rad/s-equivalent cap on the rate integrators
     idle_throttle: float = 0.08
 
@@ -145,6 +157,11 @@ class FlightController:
         self.cfg = config or ControllerConfig()
         self.rotors = rotors
         self.mixer = Mixer(rotors)
+        self._thr = rotors.throttle_coefficients()
+        # the input shaper's constants: gain, acceleration and the edge of its linear region
+        k = 1.0 / self.cfg.att_input_tc_s
+        acc = self.cfg.att_accel_max_rads2
+        self._shape_k, self._shape_acc, self._shape_lin = k, acc, acc / (k * k)
         self.reset()
 
     def reset(self) -> None:
@@ -153,6 +170,9 @@ class FlightController:
         self._rate_i = [0.0, 0.0, 0.0]
         self._prev_rate = [0.0, 0.0, 0.0]
         self.attitude_sp = (0.0, 0.0, 0.0)
+        # roll/pitch target of the input shaper and its Euler rates (the vehicle starts level)
+        self._phi_t = self._theta_t = 0.0
+        self._phid_t = self._thetad_t = 0.0
         self.thrust_sp_n = 0.0
         self._lift = GRAVITY_MSS
         self._yaw_hold = False
@@ -242,36 +262,95 @@ class FlightController:
             tilt_cos = 0.5
         thrust = c.nominal_mass_kg * self._lift / tilt_cos
         self.thrust_sp_n = thrust
-        # attitude -> body rates (Euler-rate demand mapped through the kinematics)
-        phid = c.att_p * wrap_pi(phi_sp - phi)
-        thetad = c.att_p * wrap_pi(theta_sp - theta)
+        p, q, r = rate_body_rads
+        sec_phi = 1.0 / cphi if cphi > 0.2 else 5.0  # (a tumbling vehicle: keep the map bounded)
+        tan_theta = stheta / ctheta if ctheta > 0.2 else (5.0 if stheta > 0.0 else -5.0)
+        # The roll/pitch target is a thrust direction fixed in the world. Yawing about the body z
+        # axis leaves that direction alone but changes its Euler angles (phid = tan(theta)
+        # cos(phi) r, thetad = -sin(phi) r with p = q = 0), so the target is carried along by the
+        # measured r, and the body rates p, q below serve roll and pitch only: heading acts
+        # through r alone, and a heading demand the motors cannot meet (yaw has the lowest
+        # priority in the mixer) does not turn into roll or pitch.
+        phi_t = self._phi_t + tan_theta * cphi * r * dt
+        theta_t = self._theta_t - sphi * r * dt
+        # Input shaping: the target moves toward the set-point at a bounded rate and angular
+        # acceleration; its rate and acceleration are fed forward, P acts on (target - attitude).
+        k_sh, acc, lin = self._shape_k, self._shape_acc, self._shape_lin
+        dv = acc * dt
+        mrp = c.max_rate_rp_rads
+        phid_t0, thetad_t0 = self._phid_t, self._thetad_t
+        phid_t = _shape(phi_sp - phi_t, phid_t0, k_sh, acc, lin, dv, mrp)
+        thetad_t = _shape(theta_sp - theta_t, thetad_t0, k_sh, acc, lin, dv, mrp)
+        phi_t += phid_t * dt
+        theta_t += thetad_t * dt
+        self._phi_t, self._theta_t, self._phid_t, self._thetad_t = phi_t, theta_t, phid_t, thetad_t
+        inv_dt = 1.0 / dt
+        # attitude -> body rates through the Euler kinematics with r = 0 (phid = p + tan(theta)
+        # sin(phi) q, thetad = cos(phi) q); r then gives the heading rate psid = (sin(phi) q +
+        # cos(phi) r) / cos(theta)
+        e_phi, e_theta = phi_t - phi, theta_t - theta
+        if not (-math.pi < e_phi < math.pi and -math.pi < e_theta < math.pi):  # (tumbling)
+            e_phi, e_theta = wrap_pi(e_phi), wrap_pi(e_theta)
+        phid = phid_t + c.att_p * e_phi
+        thetad = thetad_t + c.att_p * e_theta
         psid = self._yaw_rate_ff
         if self._yaw_hold:
             psid += c.yaw_p * wrap_pi(psi_sp - psi)
         mr = c.max_rate_yaw_rads
-        mrp = c.max_rate_rp_rads
         psid = _clip(psid, mr)
-        p_sp = _clip(phid - stheta * psid, mrp)
-        q_sp = _clip(cphi * thetad + sphi * ctheta * psid, mrp)
-        r_sp = _clip(-sphi * thetad + cphi * ctheta * psid, mr)
+        q_sp = thetad * sec_phi
+        p_sp = _clip(phid - tan_theta * sphi * q_sp, mrp)
+        q_sp = _clip(q_sp, mrp)
+        r_sp = _clip((ctheta * psid - sphi * q_sp) * sec_phi, mr)
+        # the target's angular acceleration, in body axes the same way, is fed forward as torque
+        fq = (thetad_t - thetad_t0) * inv_dt * sec_phi
+        fp = (phid_t - phid_t0) * inv_dt - tan_theta * sphi * fq
+        fr = -sphi * sec_phi * fq
         # rates -> torques (PID, derivative on the measurement)
         ri, prev = self._rate_i, self._prev_rate
         kp, ki, kd, inertia = c.rate_p, c.rate_i, c.rate_d, c.inertia_kgm2
         lim = c.rate_i_limit
-        p, q, r = rate_body_rads
         ep, eq, er = p_sp - p, q_sp - q, r_sp - r
         if integrate:
             ri[0] = _clip(ri[0] + ep * dt * ki[0], lim)
             ri[1] = _clip(ri[1] + eq * dt * ki[1], lim)
             ri[2] = _clip(ri[2] + er * dt * ki[2], lim)
-        inv_dt = 1.0 / dt
-        tx = inertia[0] * (kp[0] * ep + ri[0] - kd[0] * (p - prev[0]) * inv_dt)
-        ty = inertia[1] * (kp[1] * eq + ri[1] - kd[1] * (q - prev[1]) * inv_dt)
-        tz = inertia[2] * (kp[2] * er + ri[2] - kd[2] * (r - prev[2]) * inv_dt)
+        # the D term damps the measured angular acceleration against the fed-forward one (not
+        # against zero), so that it does not cancel part of the feed-forward
+        tx = inertia[0] * (kp[0] * ep + ri[0] + kd[0] * (fp - (p - prev[0]) * inv_dt) + fp)
+        ty = inertia[1] * (kp[1] * eq + ri[1] + kd[1] * (fq - (q - prev[1]) * inv_dt) + fq)
+        tz = inertia[2] * (kp[2] * er + ri[2] + kd[2] * (fr - (r - prev[2]) * inv_dt) + fr)
         self._prev_rate = [p, q, r]
-        thrusts = self.mixer.mix(thrust, tx, ty, tz)
-        ttf = self.rotors.throttle_for_thrust
-        return [ttf(thrusts[0]), ttf(thrusts[1]), ttf(thrusts[2]), ttf(thrusts[3])]
+        t0, t1, t2, t3 = self.mixer.mix(thrust, tx, ty, tz)
+        # the rotors' steady-state throttle for each thrust (Rotors.throttle_for_thrust, inline)
+        a, b, c0 = self._thr
+        sqrt = math.sqrt
+        return [
+            a * t0 + b * sqrt(t0) + c0,
+            a * t1 + b * sqrt(t1) + c0,
+            a * t2 + b * sqrt(t2) + c0,
+            a * t3 + b * sqrt(t3) + c0,
+        ]
+
+
+def _shape(
+    err: float, rate: float, k: float, acc: float, lin: float, dv: float, max_rate: float
+) -> float:
+    """One step of the input shaper: the target rate that closes ``err`` (set-point - target) by a
+    square-root controller (linear ``k * err`` near, ``sqrt(2 acc |err|)``-like far, so that the
+    target can stop at the set-point at deceleration ``acc``), reached from ``rate`` by at most
+    ``dv`` (``acc * dt``) and capped at ``max_rate``; ``lin`` is ``acc / k**2``."""
+    if err > lin:
+        want = math.sqrt(2.0 * acc * (err - 0.5 * lin))
+    elif err < -lin:
+        want = -math.sqrt(2.0 * acc * (-err - 0.5 * lin))
+    else:
+        want = k * err
+    if want > rate + dv:
+        want = rate + dv
+    elif want < rate - dv:
+        want = rate - dv
+    return max_rate if want > max_rate else (-max_rate if want < -max_rate else want)
 
 
 def _clip(value: float, limit: float) -> float:

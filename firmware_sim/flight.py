@@ -93,7 +93,7 @@ class FlightStats:
             "max_track_err_m": round(self.max_track_err_m, 4),
             "mean_track_err_m": round(mean, 4),
             "ground_contact_s": self.ground_contact_s,
-            "landed_s": self.landed_s,
+            "landed_s": None if self.landed_s is None else round(self.landed_s, 4),
             "duration_s": round(self.end_s, 4),
             "imu_samples": self.imu_samples,
         }

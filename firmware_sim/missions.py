@@ -23,6 +23,10 @@ MIN_ALT_M = 4.0
 MAX_ALT_M = 30.0
 MAX_RANGE_M = 60.0
 MAX_VERTICAL_ACCEL_MSS = 2.5
+# landing as on ArduCopter: descend fast (LAND_SPEED_HIGH) to a few metres, then slowly (LAND_SPEED)
+LAND_FAST_MS = 1.5
+LAND_SLOW_BELOW_M = 3.0
+LAND_MARGIN_S = 4.0  # takeoff_land plans its reference to touch down this long before the end
 
 
 @dataclass(frozen=True)
@@ -104,7 +108,8 @@ class Mission:
                 elif cmd.kind == "vel":
                     want = list(target)
                 elif cmd.kind == "land":
-                    want = [0.0, 0.0, cmd.speed_ms]
+                    fast = p[2] < -LAND_SLOW_BELOW_M and cmd.speed_ms < LAND_FAST_MS
+                    want = [0.0, 0.0, LAND_FAST_MS if fast else cmd.speed_ms]
                 else:  # hold, yaw_rate, idle
                     want = [0.0, 0.0, 0.0]
                 if cmd.kind == "yaw_rate":
@@ -249,18 +254,49 @@ def _aggressive(rng, duration_s):
     return _velocity(rng, duration_s, aggressive=True)
 
 
+def _goto_s(dist_m: float, speed_ms: float, accel_mss: float = 2.5) -> float:
+    """About how long the reference takes for a ``goto`` of ``dist_m`` (as ``Mission._build``:
+    speed up at ``accel``, brake at 0.8 ``accel``), plus a little for the final approach."""
+    a_up, a_down = accel_mss, 0.8 * accel_mss
+    ramps_m = speed_ms**2 / (2.0 * a_up) + speed_ms**2 / (2.0 * a_down)
+    if dist_m >= ramps_m:
+        return speed_ms / a_up + speed_ms / a_down + (dist_m - ramps_m) / speed_ms + 0.5
+    peak = math.sqrt(2.0 * dist_m / (1.0 / a_up + 1.0 / a_down))
+    return peak / a_up + peak / a_down + 0.5
+
+
+def _land_s(alt_m: float, slow_ms: float) -> float:
+    """About how long the reference takes to land from ``alt_m`` (fast, then slow)."""
+    fast_m = max(alt_m - LAND_SLOW_BELOW_M, 0.0)
+    return fast_m / LAND_FAST_MS + (alt_m - fast_m) / slow_ms + LAND_FAST_MS / 2.5 + 1.0
+
+
 def _takeoff_land(rng, duration_s):
+    """Idle, take off, fly legs, come home and land; the legs are as many as leave time to touch
+    down ``LAND_MARGIN_S`` before the end of the flight (in a short flight the first leg is
+    shortened, or there is none)."""
     alt = float(rng.uniform(5.0, 15.0))
     cmds = [Command("idle", 1.5), Command("takeoff", target=(0.0, 0.0, -alt), speed_ms=1.5)]
-    fly = max(duration_s - 1.5 - alt / 1.5 - alt / 0.7 - 8.0, 2.0)
-    legs = 0.0
-    while legs < fly:
+    land_speed = 0.7
+    t = 1.5 + _goto_s(alt, 1.5, MAX_VERTICAL_ACCEL_MSS)
+    here = (0.0, 0.0)
+    for i in range(8):
         target = (float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)), -alt)
-        cmds.append(Command("goto", target=target, speed_ms=float(rng.uniform(1.5, 4.0))))
+        speed = float(rng.uniform(1.5, 4.0))
+        leg = _goto_s(math.dist(here, target[:2]), speed) + 2.0
+        home = _goto_s(math.hypot(target[0], target[1]), 3.0) + _land_s(alt, land_speed)
+        while i == 0 and t + leg + home > duration_s - LAND_MARGIN_S and leg > 3.0:
+            target = (0.7 * target[0], 0.7 * target[1], -alt)  # a shorter first leg
+            leg = _goto_s(math.hypot(target[0], target[1]), speed) + 2.0
+            home = _goto_s(math.hypot(target[0], target[1]), 3.0) + _land_s(alt, land_speed)
+        if t + leg + home > duration_s - LAND_MARGIN_S:
+            break
+        cmds.append(Command("goto", target=target, speed_ms=speed))
         cmds.append(Command("hold", 2.0))
-        legs += math.hypot(target[0], target[1]) / 2.0 + 6.0
+        t += leg
+        here = target[:2]
     cmds.append(Command("goto", target=(0.0, 0.0, -alt), speed_ms=3.0))
-    cmds.append(Command("land", speed_ms=0.7))
+    cmds.append(Command("land", speed_ms=land_speed))
     return Mission(
         "takeoff_land", cmds, (0.0, 0.0, 0.0), float(rng.uniform(-3, 3)), True, duration_s
     )

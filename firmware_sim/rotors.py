@@ -147,6 +147,10 @@ class Rotors:
         t = thrust_n if thrust_n > 0.0 else 0.0
         return self._thr_a * t + self._thr_b * math.sqrt(t) + self._thr_c
 
+    def throttle_coefficients(self) -> tuple[float, float, float]:
+        """(A, B, C) of ``throttle_for_thrust``, A*T + B*sqrt(T) + C, for callers that inline it."""
+        return self._thr_a, self._thr_b, self._thr_c
+
     def max_thrust_n(self) -> float:
         """Steady-state thrust of one healthy rotor at full command in still air."""
         p = self.params

@@ -93,3 +93,25 @@ def test_unknown_turbulence_level_is_a_config_error(severity):
         cfg = FlightConfig(duration_s=1.0, environment=Environment(turbulence_severity=severity))
         flight = Flight(cfg)
         flight.run(Streamer(cfg.imu_hz, flight.physics_hz))
+
+
+def test_aggressive_mission_banks_hard_without_overshooting_45_degrees(sim):
+    """Hard accelerations, reversals and yaw changes bank the vehicle to its 40° limit; the shaped
+    attitude target keeps the overshoot small (before the shaping, this flight reached 55.6°)."""
+    env = Environment(wind_speed_ms=8.0, wind_from_deg=180.0, turbulence_severity=2)
+    cfg = FlightConfig(mission="aggressive", duration_s=30.0, seed=2, environment=env)
+    run = sim(cfg)
+    stats = run.flight.stats
+    assert stats.ground_contact_s is None
+    assert 30.0 < stats.max_tilt_deg < 45.0, f"max tilt {stats.max_tilt_deg:.1f} deg"
+
+
+@pytest.mark.parametrize("seed", [4, 6])
+def test_takeoff_land_touches_down_within_the_flight(sim, seed):
+    cfg = FlightConfig(mission="takeoff_land", duration_s=40.0, seed=seed)  # drawn wind and mass
+    run = sim(cfg)
+    stats = run.flight.stats
+    assert stats.ground_contact_s is None
+    assert stats.landed_s is not None and stats.landed_s < 40.0 - 1.0
+    assert stats.end_s == pytest.approx(stats.landed_s + 1.0, abs=0.01)  # it stops 1 s after
+    assert max(-s.pos_ned_m[2] for _, s, *_ in run.samples) > 4.0  # it really flew
