@@ -117,7 +117,7 @@ def run_demo(
     (the chain ran and an alert arrived, whether the identification was right or not)."""
     import random
 
-    from fdid.bench.loopback import ChainError, FlightSpec, fly, motors_text
+    from fdid.bench.loopback import ChainError, FlightSpec, fly, interruptible, motors_text
     from fdid.bundle import MANIFEST
     from firmware_sim.faults import parse_motor_set
 
@@ -143,7 +143,7 @@ def run_demo(
     def ready(seconds: float) -> None:
         out.say("fdid", f"READY=1 after {seconds:.2f} s (link open, models loaded)")
 
-    with tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp, interruptible():
         try:
             r = fly(
                 spec,
@@ -162,6 +162,9 @@ def run_demo(
             print(f"demo: error: {e} (is port {port} or {port + 1} in use? try --port)",
                   file=sys.stderr)  # fmt: skip
             return 1
+        except KeyboardInterrupt:
+            print("demo: interrupted; the vehicle and fdid run were stopped", file=sys.stderr)
+            return 130
     label = r.label
     print()
     print("summary")

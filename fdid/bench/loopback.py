@@ -61,6 +61,28 @@ def motors_text(motors: list[int] | tuple[int, ...]) -> str:
     return "M" + "+".join(map(str, motors)) + f" ({names})"
 
 
+@contextlib.contextmanager
+def interruptible() -> Any:
+    """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt here (main thread only), so the
+    ``finally`` blocks stop every process the chain started, however this one is stopped."""
+
+    def raise_interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    saved = {s: signal.getsignal(s) for s in sigs}
+    for s in sigs:
+        signal.signal(s, raise_interrupt)
+    try:
+        yield
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+
+
 # --- /proc -----------------------------------------------------------------------------------
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process (all its threads), in seconds."""

@@ -405,6 +405,20 @@ def summarise_e2e(results: list[Any]) -> dict[str, Any]:
     }
 
 
+def _measure(models: Path, work: Path, args: argparse.Namespace, res: dict[str, Any]) -> list:
+    print(f"(a) end to end, {args.flights} flights in real time, one at a time")
+    flights = end_to_end(models, work, args.flights, args.seed)
+    res["end_to_end"] = summarise_e2e(flights)
+    print("(b) CPU of fdid run on a steady fault-free stream")
+    res["cpu"] = {
+        str(int(hz)): cpu_run(models, work, hz, 3.0, args.cpu_window) for hz in (200, 1000)
+    }
+    print("(c) processing latency, packet in → alert out")
+    tlogs = [r.tlog for r in flights if r.tlog is not None and r.tlog.is_file()]
+    res["processing"] = processing_latency(models, tlogs, work)
+    return flights
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fdid.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
@@ -416,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep", type=Path, metavar="DIR", help="keep the flights' logs and tlogs here")
     args = p.parse_args(argv)
 
-    from fdid.bench.loopback import ChainError
+    from fdid.bench.loopback import ChainError, interruptible
     from firmware_sim.demo import check_models, default_models
 
     models = Path(args.models) if args.models else default_models()
@@ -432,19 +446,14 @@ def main(argv: list[str] | None = None) -> int:
     work = args.keep if args.keep else Path(tmp.name)  # type: ignore[union-attr]
     work.mkdir(parents=True, exist_ok=True)
     try:
-        print(f"(a) end to end, {args.flights} flights in real time, one at a time")
-        flights = end_to_end(models, work, args.flights, args.seed)
-        res["end_to_end"] = summarise_e2e(flights)
-        print("(b) CPU of fdid run on a steady fault-free stream")
-        res["cpu"] = {
-            str(int(hz)): cpu_run(models, work, hz, 3.0, args.cpu_window) for hz in (200, 1000)
-        }
-        print("(c) processing latency, packet in → alert out")
-        tlogs = [r.tlog for r in flights if r.tlog is not None and r.tlog.is_file()]
-        res["processing"] = processing_latency(models, tlogs, work)
+        with interruptible():
+            flights = _measure(models, work, args, res)
     except ChainError as e:
         print(f"bench: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return 130
     finally:
         if tmp is not None:
             tmp.cleanup()
