@@ -26,10 +26,9 @@ from typing import Any
 
 SEVERITIES = ["EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG"]
 HOW_TO_GET_MODELS = (
-    "the shipped model bundle (manifest.json, detector.onnx, classifier.onnx) belongs in models/; "
-    "make one with `firmware-sim campaign --flights N --out DIR --seed S`, "
-    "`fdid train --data DIR --out CKPT` and `fdid export --checkpoint CKPT --out models`, "
-    "or give an exported bundle with --models DIR"
+    "the shipped bundle (manifest.json, detector.onnx, classifier.onnx) belongs in models/: "
+    "`make models` trains and exports it (campaign, `fdid train`, `fdid export --out models`), "
+    "or give any exported bundle with --models DIR"
 )
 
 

@@ -139,10 +139,22 @@ def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: fl
         time.sleep(warm_s)
         c0, v0, w0 = daemon.cpu_seconds(), cpu_seconds(vehicle.proc.pid), time.monotonic()
         n0 = len(statuses)
-        time.sleep(window_s)
+        per_s: list[float] = []
+        c_prev, w_prev = c0, w0
+        while time.monotonic() < w0 + window_s - 1e-3:
+            time.sleep(max(0.0, min(1.0, w0 + window_s - time.monotonic())))
+            c, w = daemon.cpu_seconds(), time.monotonic()
+            per_s.append(100 * (c - c_prev) / (w - w_prev))
+            c_prev, w_prev = c, w
         c1, v1, w1 = daemon.cpu_seconds(), cpu_seconds(vehicle.proc.pid), time.monotonic()
         out["window_s"] = round(w1 - w0, 3)
         out["cpu_pct"] = round(100 * (c1 - c0) / (w1 - w0), 2)
+        out["cpu_pct_per_second"] = {
+            "median": round(statistics.median(per_s), 2),
+            "min": round(min(per_s), 2),
+            "max": round(max(per_s), 2),
+        }
+        out["loadavg_1min"] = round(os.getloadavg()[0], 2)
         out["vehicle_cpu_pct"] = round(100 * (v1 - v0) / (w1 - w0), 1)
         out["memory_mb"] = {k: round(v, 1) for k, v in daemon.memory().items()}
         out["status_during_window"] = sorted(set(statuses[n0:] or statuses[-1:]))
@@ -156,10 +168,14 @@ def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: fl
     out["alerts"] = len(r.alerts)
     out["ready_s"] = round(r.ready_s or 0.0, 3)
     out["peak_rss_mb"] = round(r.memory_mb.get("VmHWM", 0.0), 1)
+    ps = out.get("cpu_pct_per_second", {})
     print(
         f"  {imu_hz:5.0f} Hz: fdid run {out.get('cpu_pct')} % of a core over "
-        f"{out.get('window_s')} s ({out.get('frames_per_s', '?')} frames/s in; the vehicle used "
-        f"{out.get('vehicle_cpu_pct')} %); status {out.get('status_during_window')}",
+        f"{out.get('window_s')} s (each second: median {ps.get('median')}, {ps.get('min')}.."
+        f"{ps.get('max')}); {out.get('frames_per_s', '?')} frames/s in; the vehicle used "
+        f"{out.get('vehicle_cpu_pct')} %; load {out.get('loadavg_1min')}; "
+        f"{len(out.get('status_during_window', []))} STATUS= texts, "
+        f"{out.get('status_during_window', ['?'])[0]!r}…",
         flush=True,
     )
     return out
@@ -323,7 +339,11 @@ def table(res: dict[str, Any]) -> str:
             (
                 f"CPU of fdid run, {hz} Hz IMU stream (% of one core)",
                 f"≤ {t[key]:g} %",
-                "not run" if c is None else f"{c['cpu_pct']:.2f} % ({c.get('frames_per_s')} fr/s)",
+                "not run"
+                if c is None
+                else f"{c['cpu_pct']:.2f} % (1-s windows {c['cpu_pct_per_second']['min']}.."
+                f"{c['cpu_pct_per_second']['max']}; {c.get('frames_per_s') or 0:.0f} frames/s; "
+                f"load {c.get('loadavg_1min')})",
                 None if c is None else c["cpu_pct"] <= t[key],
             )
         )
@@ -423,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fdid.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
     p.add_argument("--flights", type=int, default=20, help="end-to-end flights (default 20)")
-    p.add_argument("--seed", type=int, default=1000, help="seed of the first flight (default 1000)")
+    p.add_argument("--seed", type=int, default=5000, help="seed of the first flight (default 5000)")
     p.add_argument("--cpu-window", type=float, default=10.0, metavar="S",
                    help="steady window of the CPU runs (default 10 s)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("build/bench.json"), metavar="FILE.json")
