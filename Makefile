@@ -35,7 +35,10 @@ demo: setup
 CAMPAIGNS := data/campaigns
 models: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
-	$(BIN)/fdid train --data $(CAMPAIGNS)/train --out data/checkpoints/default
+	$(BIN)/firmware-sim campaign --flights 60 --seed 1001 --duration 120 --kinds none \
+		--out $(CAMPAIGNS)/val-normal
+	$(BIN)/fdid train --data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
+		--out data/checkpoints/default
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)

@@ -34,6 +34,7 @@ class DecisionConfig:
     veto_confidence: float = 0.9  # "no fault" this sure holds back an alert ...
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
     identify_horizon_s: float = 0.5  # identification may be revised this long after the trigger
+    identify_windows: int = 5  # identification: mean class probabilities of the latest windows
     clear_windows: int = 50  # windows back under the threshold before a "clear"
 
 
@@ -67,8 +68,7 @@ class Decider:
         self._trigger_usec = 0
         self._above_run = 0
         self._below_run = 0
-        self._probs_sum: np.ndarray | None = None
-        self._n_probs = 0
+        self._probs: deque[np.ndarray] = deque(maxlen=self.cfg.identify_windows)
         self._named: FaultClass | None = None
         self._alerted = False
 
@@ -97,18 +97,16 @@ class Decider:
             self._first_above_usec = min(firsts)
             self._above_run = 0
             self._below_run = 0
-            self._probs_sum = None
-            self._n_probs = 0
+            self._probs.clear()
         events: list[Event] = []
         self._above_run = self._above_run + 1 if fired else self._above_run
         self._below_run = 0 if fired else self._below_run + 1
         within = time_usec - self._trigger_usec <= cfg.identify_horizon_s * 1e6
         if within:
             p = probs if probs is not None else np.asarray(classify(), np.float64)
-            self._probs_sum = p if self._probs_sum is None else self._probs_sum + p
-            self._n_probs += 1
-        if self._probs_sum is not None and (within or not self._alerted):
-            mean = self._probs_sum / self._n_probs
+            self._probs.append(p)
+        if self._probs and (within or not self._alerted):
+            mean = np.mean(self._probs, axis=0)
             best = int(np.argmax(mean))
             conf = float(mean[best])
             cls = self.classes[best]

@@ -22,6 +22,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="campaign folder (firmware-sim campaign); repeat for several",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="checkpoint folder to write")
+    p.add_argument(
+        "--val-data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="campaign used only for validation (thresholds), e.g. normal flights",
+    )
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
@@ -33,20 +40,22 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     t0 = time.monotonic()
-    flights = []
+    flights, val_only = [], []
     for d in args.data:
         flights += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
+    for d in args.val_data:
+        val_only += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
         len(flights),
         len(args.data),
         time.monotonic() - t0,
     )
-    result = train(flights, cfg)
+    result = train(flights, cfg, val_only)
     out = Path(args.out)
     meta = {
         "command": args.command_line,
-        "data": sorted({f.campaign for f in flights}),
+        "data": sorted({f.campaign for f in flights + val_only}),
         "train_seconds": round(time.monotonic() - t0, 1),
     }
     save_checkpoint(result, cfg, out, meta)

@@ -28,6 +28,7 @@ class DataConfig:
     classify_after_s: float = 0.6  # classifier windows end within this long after onset
     partial_max_factor: float = 0.7  # partial losses milder than this are not a class example
     none_share: float = 0.5  # share of "no fault" windows in the classifier's training set
+    none_weight: float = 0.5  # share of the classifier's loss weight on "no fault"
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,8 @@ def _fit(
     seed: int,
     metric=None,
 ) -> list[dict]:
-    """Adam with early stopping on validation loss; keeps the best weights."""
+    """Adam with early stopping on the validation metric (higher is better) when given, else on
+    the validation loss; keeps the best weights."""
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(model.parameters(), lr=opt_cfg.lr, weight_decay=opt_cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, opt_cfg.epochs))
@@ -102,8 +103,9 @@ def _fit(
             extra,
             row["seconds"],
         )
-        if val < best - 1e-6:
-            best, bad = val, 0
+        objective = -row["val_accuracy"] if metric is not None else val
+        if objective < best - 1e-6:
+            best, bad = objective, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             bad += 1
@@ -124,6 +126,18 @@ def _errors(ae: AutoEnc, x: np.ndarray) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 2 * ae.cfg.channels))
 
 
+def _class_weights(counts: np.ndarray, none_weight: float) -> np.ndarray:
+    """Per-class loss weights: "no fault" (class 0) carries ``none_weight`` of the total, the
+    fault classes share the rest equally; as a detector the classifier must be sure of normal."""
+    w = np.zeros(len(counts))
+    present = np.flatnonzero(counts[1:] > 0) + 1
+    n = counts.sum()
+    if counts[0] > 0:
+        w[0] = none_weight * n / counts[0]
+    w[present] = (1.0 - none_weight) * n / (len(present) * counts[present])
+    return w
+
+
 def _probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
     out = []
     with torch.no_grad():
@@ -140,18 +154,24 @@ class TrainResult:
     parity_windows: np.ndarray  # (100, W, C) normalised validation windows for export checks
 
 
-def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
-    """Both networks, the Mahalanobis model and the threshold, from campaign flights."""
+def train(
+    flights: list[FlightData], cfg: TrainConfig, val_only: list[FlightData] | None = None
+) -> TrainResult:
+    """Both networks, the Mahalanobis model and the threshold, from campaign flights;
+    ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only."""
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
     train_f, val_f = split_flights(flights, dc.val_fraction, cfg.seed)
+    val_f = val_f + list(val_only or [])
     log.info("flights: %d train, %d validation", len(train_f), len(val_f))
     # --- detector ----------------------------------------------------------------------------
     xn, _ = normal_windows(train_f, dc, dc.detector_stride)
     if len(xn) > dc.max_normal_windows:
         xn = xn[np.sort(rng.choice(len(xn), dc.max_normal_windows, replace=False))]
     xv, _ = normal_windows(val_f, dc, dc.detector_stride * 2)
+    if len(xv) > dc.max_normal_windows // 3:  # the validation loss needs no more
+        xv = xv[np.sort(rng.choice(len(xv), dc.max_normal_windows // 3, replace=False))]
     if len(xn) < 100 or len(xv) < 10:
         from fdid.errors import DataError
 
@@ -191,10 +211,7 @@ def train(flights: list[FlightData], cfg: TrainConfig) -> TrainResult:
         len(cv.y),
         counts.tolist(),
     )
-    weights = torch.tensor(
-        np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / len(counts), 0.0),
-        dtype=torch.float32,
-    )
+    weights = torch.tensor(_class_weights(counts, dc.none_weight), dtype=torch.float32)
     net = Dclnn(cfg.dclnn)
 
     def accuracy(out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
