@@ -83,7 +83,8 @@ def test_chain_over_loopback_udp(bundle: tuple[Path, bool], tmp_path: Path):
     assert first.text.startswith("FDID: ") and len(first.text) <= 50
     assert all(a.event in ("anomaly", "fault") for a in r.alerts)
     # the daemon's alert log holds the same events the ground station decoded
-    logged = [(e["time_usec"], e["event"], e["motors"]) for e in r.events if e["event"] != "clear"]
+    alerts = ("anomaly", "fault")
+    logged = [(e["time_usec"], e["event"], e["motors"]) for e in r.events if e["event"] in alerts]
     sent = [(a.fault["time_usec"], a.event, a.motors) for a in r.alerts]
     assert logged == sent
     assert r.daemon_rc == 0 and r.daemon_stop_s is not None and r.daemon_stop_s < 2.0
