@@ -35,7 +35,7 @@ demo: setup
 CAMPAIGNS := data/campaigns
 models: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
-	$(BIN)/firmware-sim campaign --flights 60 --seed 1001 --duration 120 --kinds none \
+	$(BIN)/firmware-sim campaign --flights 150 --seed 1001 --duration 120 --kinds none \
 		--out $(CAMPAIGNS)/val-normal
 	$(BIN)/fdid train --data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
 		--out data/checkpoints/default

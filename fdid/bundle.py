@@ -20,7 +20,7 @@ from fdid.scoring import Mahalanobis
 from fdid.windows import Normaliser, channel_indices
 
 MANIFEST = "manifest.json"
-FORMAT = "fdid-bundle/1"
+FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
 DETECTOR, CLASSIFIER = "detector.onnx", "classifier.onnx"
 
 
@@ -59,9 +59,13 @@ class Bundle:
         """(B, window, C) normalised windows → (B,) anomaly scores."""
         return self.scorer.score(self.errors(windows))
 
+    def log_probabilities(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B, n_classes) class log-probabilities."""
+        return self.classifier.run(None, {"x": windows})[0]
+
     def probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, n_classes) class probabilities."""
-        return self.classifier.run(None, {"x": windows})[0]
+        return np.exp(self.log_probabilities(windows))
 
 
 def load_bundle(path: str | Path, threads: int = 1) -> Bundle:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import logsumexp
 
 from fdid.classes import FaultClass
 from fdid.events import Event
@@ -27,7 +28,10 @@ class DecisionConfig:
     """How scores become alerts; chosen at training time and carried in the bundle's manifest."""
 
     target_false_alarms_per_hour: float = 0.05  # shared equally by the two detectors
+    threshold_rule: str = "empirical"  # or "stricter": also an exponential tail extrapolation
     classifier_trigger: bool = True  # the classifier's fault evidence may trigger as well
+    fault_debounce_n: int = 3  # ... when n of the last m windows have evidence above its
+    fault_debounce_m: int = 3  # threshold (stricter than the autoencoder's 2 of 3)
     debounce_n: int = 2
     debounce_m: int = 3
     min_confidence: float = 0.7  # classifier probability needed to name a fault
@@ -63,7 +67,7 @@ class Decider:
     def reset(self) -> None:
         self.state = NORMAL
         self._recent: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
-        self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
+        self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.fault_debounce_m)
         self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
@@ -74,19 +78,19 @@ class Decider:
 
     def step(self, time_usec: int, score: float, classify: Callable[[], np.ndarray]) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score, and a function giving the
-        classifier's probabilities for it (called every window when the classifier is a trigger
-        too, otherwise only from a trigger on)."""
+        classifier's log-probabilities for it (called every window when the classifier is a
+        trigger too, otherwise only from a trigger on)."""
         cfg = self.cfg
         above = bool(score > self.threshold)
         self._recent.append((above, time_usec))
         fired_ae = sum(a for a, _ in self._recent) >= cfg.debounce_n
-        probs = None
+        logp = None
         fired_cls = False
         if self.fault_threshold is not None:
-            probs = np.asarray(classify(), np.float64)
-            above_cls = bool(fault_evidence(probs, self._none) > self.fault_threshold)
+            logp = np.asarray(classify(), np.float64)
+            above_cls = bool(fault_evidence(logp, self._none) > self.fault_threshold)
             self._recent_cls.append((above_cls, time_usec))
-            fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.debounce_n
+            fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.fault_debounce_n
         fired = fired_ae or fired_cls
         if self.state == NORMAL:
             if not fired:
@@ -103,7 +107,7 @@ class Decider:
         self._below_run = 0 if fired else self._below_run + 1
         within = time_usec - self._trigger_usec <= cfg.identify_horizon_s * 1e6
         if within:
-            p = probs if probs is not None else np.asarray(classify(), np.float64)
+            p = np.exp(logp if logp is not None else np.asarray(classify(), np.float64))
             self._probs.append(p)
         if self._probs and (within or not self._alerted):
             mean = np.mean(self._probs, axis=0)
@@ -141,13 +145,13 @@ class Decider:
         )
 
 
-def fault_evidence(probs: np.ndarray, none_index: int) -> float:
-    """``log P(any fault) - log P(no fault)`` from class probabilities (clipped, finite)."""
-    p_none = min(max(float(probs[none_index]), 1e-9), 1.0 - 1e-9)
-    return float(np.log1p(-p_none) - np.log(p_none))
+def fault_evidence(log_probs: np.ndarray, none_index: int) -> float:
+    """``log P(any fault) - log P(no fault)`` from class log-probabilities."""
+    return float(fault_evidence_batch(np.asarray(log_probs, np.float64)[None], none_index)[0])
 
 
-def fault_evidence_batch(probs: np.ndarray, none_index: int) -> np.ndarray:
-    """(N, K) probabilities → (N,) evidence, as :func:`fault_evidence`."""
-    p_none = np.clip(probs[:, none_index].astype(np.float64), 1e-9, 1.0 - 1e-9)
-    return np.log1p(-p_none) - np.log(p_none)
+def fault_evidence_batch(log_probs: np.ndarray, none_index: int) -> np.ndarray:
+    """(N, K) log-probabilities → (N,) fault evidence, as :func:`fault_evidence`."""
+    lp = np.asarray(log_probs, np.float64)
+    others = np.delete(lp, none_index, axis=1)
+    return logsumexp(others, axis=1) - lp[:, none_index]

@@ -97,7 +97,7 @@ class Pipeline:
         def classify() -> np.ndarray:  # at most one classifier run per window
             if not memo:
                 self.stats["classified"] += 1
-                memo.append(b.probabilities(x)[0])
+                memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
         return self.decider.step(t_usec, score, classify)

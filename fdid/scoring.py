@@ -101,6 +101,7 @@ def select_threshold(
     normal_hours: float,
     target_per_hour: float,
     tail_peaks: int = 30,
+    rule: str = "stricter",
 ) -> ThresholdChoice:
     """Threshold so that debounced alarms on held-out normal flights stay under the target rate.
 
@@ -108,7 +109,8 @@ def select_threshold(
     combined and the stricter wins: (1) the empirical one: the lowest threshold at which the
     validation flights raise at most ``target × hours`` alarms; (2) a peaks-over-threshold
     extrapolation: the alarm peaks' exceedance rate is fitted with an exponential tail and
-    solved for the target rate.
+    solved for the target rate. ``rule="empirical"`` takes (1) alone: the tail fit is far too
+    pessimistic for scores whose tail is lighter than exponential (a classifier's logit).
     """
     if normal_hours <= 0 or target_per_hour <= 0:
         raise ValueError("normal_hours and target_per_hour must be positive")
@@ -126,7 +128,9 @@ def select_threshold(
         extrapolated = u + max(sigma, 1e-9) * math.log(max(rate_u / target_per_hour, 1.0))
     else:
         extrapolated = empirical
-    thr = max(empirical, extrapolated)
+    if rule not in ("stricter", "empirical"):
+        raise ValueError(f"threshold rule {rule!r}: choose stricter or empirical")
+    thr = max(empirical, extrapolated) if rule == "stricter" else empirical
     n_alarms = int(sum(len(alarm_onsets(d, thr)) for d in debounced_per_flight))
     return ThresholdChoice(thr, empirical, extrapolated, normal_hours, target_per_hour, n_alarms)
 

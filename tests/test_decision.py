@@ -42,7 +42,7 @@ class Classifier:
     def at(self, i: int):
         def classify() -> np.ndarray:
             self.calls.append(i)
-            return self.verdict(i)
+            return np.log(self.verdict(i))  # the classifier gives log-probabilities
 
         return classify
 

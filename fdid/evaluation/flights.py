@@ -53,19 +53,19 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
     scores = np.concatenate(
         [bundle.scores(xn[i : i + 2048]) for i in range(0, len(xn), 2048)] or [np.zeros(0)]
     )
-    probs = np.concatenate(
-        [bundle.probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
+    logp = np.concatenate(
+        [bundle.log_probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
         or [np.zeros((0, len(bundle.classes)), np.float32)]
     )
     detection = scores / bundle.threshold
     if bundle.fault_threshold is not None:
         none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
-        evidence = fault_evidence_batch(probs, none) / max(bundle.fault_threshold, 1e-3)
+        evidence = fault_evidence_batch(logp, none) / max(bundle.fault_threshold, 1e-3)
         detection = np.maximum(detection, evidence)
     decider = Decider(bundle.threshold, bundle.classes, bundle.decision, bundle.fault_threshold)
     events: list[Event] = []
     for i in range(len(scores)):
-        events += decider.step(int(t[i]), float(scores[i]), lambda i=i: probs[i])
+        events += decider.step(int(t[i]), float(scores[i]), lambda i=i: logp[i])
     onset = flight.onset_usec
     label = np.full(len(t), -1, np.int8)
     if onset is None:
@@ -105,7 +105,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
             out.ident_at[d] = _name(in_force[-1]) if in_force else None
             j = np.searchsorted(t, cutoff, side="right") - 1
             if j >= 0 and t[j] >= onset:
-                out.window_pred_at[d] = bundle.classes[int(np.argmax(probs[j]))].name
+                out.window_pred_at[d] = bundle.classes[int(np.argmax(logp[j]))].name
             else:
                 out.window_pred_at[d] = None
     return out

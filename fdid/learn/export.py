@@ -1,5 +1,5 @@
 """Checkpoint → model bundle: ``detector.onnx`` (normalised window → error vector),
-``classifier.onnx`` (normalised window → class probabilities) and ``manifest.json``. Export
+``classifier.onnx`` (normalised window → class log-probabilities) and ``manifest.json``. Export
 checks torch against ONNX Runtime on 100 windows and refuses a bundle that differs by > 1e-4."""
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
     dc = cfg.data
     c = cfg.autoenc.channels
     _onnx(ErrorHead(ae).eval(), dc.window, c, out / DETECTOR, "errors")
-    _onnx(ProbHead(net).eval(), dc.window, c, out / CLASSIFIER, "probabilities")
+    _onnx(ProbHead(net).eval(), dc.window, c, out / CLASSIFIER, "log_probabilities")
     diffs = {
         "detector": _parity(ErrorHead(ae).eval(), out / DETECTOR, parity),
         "classifier": _parity(ProbHead(net).eval(), out / CLASSIFIER, parity),

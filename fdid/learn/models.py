@@ -152,11 +152,12 @@ class Dclnn(nn.Module):
 
 
 class ProbHead(nn.Module):
-    """What the classifier ONNX file computes: normalised window → class probabilities."""
+    """What the classifier ONNX file computes: normalised window → class log-probabilities (log
+    space keeps the fault evidence of a confident window finite: P(no fault) can be 1e-12)."""
 
     def __init__(self, net: Dclnn) -> None:
         super().__init__()
         self.net = net
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.softmax(self.net(x), dim=1)
+        return torch.log_softmax(self.net(x), dim=1)

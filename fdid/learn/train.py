@@ -138,11 +138,11 @@ def _class_weights(counts: np.ndarray, none_weight: float) -> np.ndarray:
     return w
 
 
-def _probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
+def _log_probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
     out = []
     with torch.no_grad():
         for i in range(0, len(x), 4096):
-            out.append(torch.softmax(net(torch.from_numpy(x[i : i + 4096])), dim=1).numpy())
+            out.append(torch.log_softmax(net(torch.from_numpy(x[i : i + 4096])), dim=1).numpy())
     return np.concatenate(out) if out else np.zeros((0, net.cfg.n_classes), np.float32)
 
 
@@ -193,7 +193,7 @@ def train(
     ]
     hours = sum(f.normal_duration_s() for f in val_f) / 3600.0
     budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
-    choice = select_threshold(deb, hours, budget)
+    choice = select_threshold(deb, hours, budget, rule=d.threshold_rule)
     log.info(
         "threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
         choice.threshold,
@@ -234,12 +234,14 @@ def train(
         none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
         deb_c = [
             debounced(
-                fault_evidence_batch(_probs(net, norm.apply(x)), none), d.debounce_n, d.debounce_m
+                fault_evidence_batch(_log_probs(net, norm.apply(x)), none),
+                d.fault_debounce_n,
+                d.fault_debounce_m,
             )
             for x in per_flight
             if len(x)
         ]
-        fault_choice = select_threshold(deb_c, hours, budget)
+        fault_choice = select_threshold(deb_c, hours, budget, rule=d.threshold_rule)
         log.info(
             "classifier trigger: fault evidence threshold %.3f (empirical %.3f, tail %.3f)",
             fault_choice.threshold,
