@@ -100,7 +100,8 @@ class Printer:
             conf = "" if f["confidence"] is None else f" confidence {f['confidence']:.2f}"
             score = ""
             if f["score"] is not None and f["threshold"] is not None:
-                score = f" score {f['score']:.3g} > {f['threshold']:.3g}"
+                rel = ">" if f["score"] > f["threshold"] else "<"
+                score = f" score {f['score']:.3g} {rel} threshold {f['threshold']:.3g}"
             t = (f["time_usec"] - self._boot_usec) / 1e6
             self.say("gcs", f"{stamp}  FDID_FAULT {f['event']} {f['kind'] or '-'} {motors}"
                      f"{conf}{score} (window ending t={t:.3f} s)")  # fmt: skip
