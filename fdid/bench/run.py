@@ -198,7 +198,9 @@ class _TimedLink:
         self.link.close()
 
 
-def processing_latency(models: Path, tlogs: list[Path], work: Path) -> dict[str, Any]:
+def processing_latency(
+    models: Path, tlogs: list[Path], work: Path, repeat: int = 5
+) -> dict[str, Any]:
     """Per-datagram time in ``Service.handle_bytes`` over recorded flights, as ``fdid run`` runs
     it: the alert log fsynced to disk, STATUSTEXT and FDID_FAULT sent over UDP, the daemon's log
     written to a file (as to journald)."""
@@ -234,7 +236,7 @@ def processing_latency(models: Path, tlogs: list[Path], work: Path) -> dict[str,
     other_ms: list[float] = []
     perf = time.perf_counter
     try:
-        for k, path in enumerate(tlogs):
+        for k, path in enumerate(tlogs * repeat):
             pipe = Pipeline(bundle)
             log = AlertLog(work / f"latency{k}.jsonl")
             svc = Service(cfg, pipe, None, [timed], log)  # type: ignore[list-item]
@@ -283,7 +285,9 @@ def processing_latency(models: Path, tlogs: list[Path], work: Path) -> dict[str,
 
     out = {
         "flights": len(tlogs),
-        "method": "in-process: Service.handle_bytes per datagram over the recorded flights of (a)",
+        "repeat": repeat,
+        "method": "in-process: Service.handle_bytes per datagram over the recorded flights of (a), "
+        "each replayed `repeat` times",
         "imu_datagrams": summary(imu_all),
         "imu_without_window": summary(imu_ms),
         "imu_with_detector_window": summary(window_ms),
@@ -293,7 +297,8 @@ def processing_latency(models: Path, tlogs: list[Path], work: Path) -> dict[str,
     }
     a = out["alert_datagrams_to_statustext_sent"]
     print(
-        f"  in-process, {len(tlogs)} recorded flights: every IMU datagram (to its outputs) p99 "
+        f"  in-process, {len(tlogs)} recorded flights × {repeat}: every IMU datagram (to its "
+        f"outputs) p99 "
         f"{out['imu_datagrams']['p99_ms']} ms (n={len(imu_all)}); with a detector window p99 "
         f"{out['imu_with_detector_window']['p99_ms']} ms; alert datagrams in → STATUSTEXT sent "
         f"p99 {a['p99_ms']} ms, max {a['max_ms']} ms (n={a['n']}); with the alert log's fsync "
