@@ -3,7 +3,7 @@
 ``python -m fdid.bench.vehicle --connect udpout:127.0.0.1:PORT --fault 1+3 --at 4.5 --realtime
 --report FILE.json`` flies like ``firmware-sim fly`` (same Flight, Streamer and link) and records,
 for every IMU sample, the wall-clock time (``time.time()``, the clock every process on the machine
-shares) right after its MAVLink messages were written to the link. That is what makes an honest
+shares) just before its first IMU message was written to the link. That is what makes an honest
 end-to-end latency: the fault's onset is a vehicle time, and the wall time it corresponds to is
 the departure of the first IMU sample that shows the fault minus the vehicle time from the onset
 to that sample (see :func:`onset_wall`). Mapping vehicle time through the simulator's pacing
@@ -27,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+IMU_IDS = frozenset((27, 26, 105, 116))  # RAW_IMU, SCALED_IMU, HIGHRES_IMU, SCALED_IMU2
 
 
 def onset_wall(onset_usec: int, times_usec: np.ndarray, walls: np.ndarray) -> float | None:
@@ -101,7 +103,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.record:
         writer = TlogWriter(args.record)
         streamer.sinks.append(writer)
-    streamer.sinks.append(link.sink)
     onset_usec = flight.label()["fault"]["onset_time_usec"]
     n_max = math.ceil(config.duration_s * config.imu_hz) + 16
     times = np.zeros(n_max, np.int64)
@@ -110,15 +111,24 @@ def main(argv: list[str] | None = None) -> int:
     next_tick = [flight.boot_usec + 1_000_000]
     faulty = [onset_usec is None]
     clock = time.time
+    write = link.conn.write
+
+    def stamped_sink(t_usec: int, buf: bytes) -> None:
+        """The link, noting the wall time just before the first IMU frame of each sample is
+        sent (before, not after: a preemption after the send would make it late)."""
+        nonlocal n
+        imu = buf[0] == 0xFD and buf[7] in IMU_IDS and buf[8] == buf[9] == 0
+        if imu and n < n_max and (n == 0 or times[n - 1] != t_usec):
+            times[n], walls[n] = t_usec, clock()
+            n += 1
+        write(buf)
+
+    streamer.sinks.append(stamped_sink)
 
     def hook(t_usec: int, state: Any, s0: Any, s1: Any) -> None:
-        nonlocal n
-        w = clock()
-        if n < n_max:
-            times[n], walls[n] = t_usec, w
-            n += 1
         if not faulty[0] and t_usec > onset_usec:
             faulty[0] = True
+            w = float(walls[n - 1]) if n and times[n - 1] == t_usec else clock()
             _say(
                 {
                     "event": "onset",
