@@ -14,7 +14,7 @@ from sklearn.metrics import roc_auc_score
 from fdid.bundle import Bundle
 from fdid.classes import FaultClass
 from fdid.dataset import FlightData
-from fdid.evaluation.flights import IDENT_DELAYS_MS, ROC_FROM_S, ROC_TO_S
+from fdid.evaluation.flights import IDENT_DELAYS_MS, ROC_FROM_S, ROC_TO_S, detection_score
 
 log = logging.getLogger(__name__)
 N_TRAIN_DET, N_TRAIN_ID, N_TEST_NEG, N_TEST_POS = 3000, 4000, 20000, 5000
@@ -106,7 +106,10 @@ def run_baselines(
     }
     ours_p = bundle.probabilities(id_te.x)
     results["fdid"] = _row(
-        roc_auc_score(det_te.y, bundle.scores(det_te.x)),
+        roc_auc_score(
+            det_te.y,
+            detection_score(bundle, bundle.scores(det_te.x), bundle.log_probabilities(det_te.x)),
+        ),
         ours_p.argmax(1),
         id_te,
         _timed(lambda w: (bundle.scores(w), bundle.probabilities(w)), det_te.x),

@@ -46,6 +46,17 @@ class FlightOutcome:
         return (self.first_alert_usec - self.onset_usec) / 1e3
 
 
+def detection_score(bundle: Bundle, scores: np.ndarray, log_probs: np.ndarray) -> np.ndarray:
+    """(N,) combined detection score, above 1 where either trigger's threshold is exceeded: the
+    AutoEnc score over its threshold, or the classifier's fault evidence over its threshold."""
+    detection = scores / bundle.threshold
+    if bundle.fault_threshold is not None:
+        none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
+        evidence = fault_evidence_batch(log_probs, none) / max(bundle.fault_threshold, 1e-3)
+        detection = np.maximum(detection, evidence)
+    return detection
+
+
 def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
     """Score every window of a flight and run the decision logic over them."""
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
@@ -57,11 +68,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         [bundle.log_probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
         or [np.zeros((0, len(bundle.classes)), np.float32)]
     )
-    detection = scores / bundle.threshold
-    if bundle.fault_threshold is not None:
-        none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
-        evidence = fault_evidence_batch(logp, none) / max(bundle.fault_threshold, 1e-3)
-        detection = np.maximum(detection, evidence)
+    detection = detection_score(bundle, scores, logp)
     decider = Decider(bundle.threshold, bundle.classes, bundle.decision, bundle.fault_threshold)
     events: list[Event] = []
     for i in range(len(scores)):
