@@ -35,7 +35,9 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
     auc = aucs["detection"]
     hours = sum(o.normal_hours for o in outcomes)
     fa = sum(o.false_alarms for o in outcomes)
-    fa_missions = Counter(o.mission for o in outcomes if o.false_alarms)
+    fa_missions: Counter[str] = Counter()
+    for o in outcomes:
+        fa_missions[o.mission] += o.false_alarms
     loss = [o for o in outcomes if o.cls.kind == "prop_loss"]
     partial = [o for o in outcomes if o.cls.kind == "partial" and o.thrust_factor <= PARTIAL_STRONG]
     delays = [o.delay_ms for o in loss if o.delay_ms is not None]
