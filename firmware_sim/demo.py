@@ -184,7 +184,12 @@ def run_demo(
         print(
             f"                   (the deciding window ends {parts['model_ms']:+.1f} ms after the "
             f"onset in vehicle time; {parts['wire_ms']:.1f} ms from its last sample leaving the "
-            "vehicle to the STATUSTEXT arriving)"
+            "vehicle to the STATUSTEXT arriving"
+            + (
+                f"; the simulator fell {r.simulator_lag_ms:.0f} ms behind real time meanwhile)"
+                if r.simulator_lag_ms is not None and r.simulator_lag_ms > 5
+                else ")"
+            )
         )
     if r.early_alerts:
         print(f"  false alarms   : {len(r.early_alerts)} alert(s) before the onset")

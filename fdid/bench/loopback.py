@@ -458,18 +458,37 @@ class FlightResult:
 
     @property
     def latency_ms(self) -> float | None:
-        """Onset (vehicle time, as wall time) → first alert STATUSTEXT at the listener."""
+        """Fault onset (vehicle time) → first alert STATUSTEXT at the listener, as a vehicle
+        whose IMU keeps real time gives it: the vehicle time from the onset to the end of the
+        window that decided, plus the wall time from that window's last sample leaving the
+        vehicle to the STATUSTEXT arriving. (The onset's wall time is read off the departure of
+        the deciding sample, so the simulator falling behind real time between the onset and
+        the decision, a stall of a loaded machine, does not count; any wait in the daemon does.)
+        Falls back to :attr:`latency_direct_ms` when the alert's FDID_FAULT was not received."""
+        parts = self.latency_parts_ms
+        return parts["total_ms"] if parts else self.latency_direct_ms
+
+    @property
+    def latency_direct_ms(self) -> float | None:
+        """The same with the onset's wall time read off the departure of the first faulty sample
+        instead: it includes the simulator's own lag behind real time between the two."""
         a = self.first_alert
         if a is None or self.onset_wall is None:
             return None
         return (a.arrival - self.onset_wall) * 1e3
 
     @property
+    def simulator_lag_ms(self) -> float | None:
+        """How much later than real time the deciding sample left, relative to the onset."""
+        d, t = self.latency_direct_ms, self.latency_parts_ms
+        return None if d is None or t is None else d - t["total_ms"]
+
+    @property
     def latency_parts_ms(self) -> dict[str, float] | None:
-        """The same latency in two parts that do not depend on the simulator's pacing: vehicle
-        time from the onset to the end of the window that decided (the model's delay), and wall
-        time from that window's last sample leaving the vehicle to the STATUSTEXT arriving
-        (transport and processing)."""
+        """:attr:`latency_ms` in its two parts: ``model_ms``, the vehicle time from the onset to
+        the end of the window that decided (the model's delay), and ``wire_ms``, the wall time
+        from that window's last sample leaving the vehicle to the STATUSTEXT arriving (transport,
+        the daemon, the listener)."""
         a = self.first_alert
         if a is None or a.fault is None or self.onset_time_usec is None:
             return None
@@ -506,6 +525,8 @@ class FlightResult:
             "fault": self.truth,
             "onset_time_usec": self.onset_time_usec,
             "latency_ms": _r(self.latency_ms),
+            "latency_direct_ms": _r(self.latency_direct_ms),
+            "simulator_lag_ms": _r(self.simulator_lag_ms),
             "latency_parts_ms": {k: _r(v) for k, v in (self.latency_parts_ms or {}).items()},
             "first_alert": None if first is None else first.text,
             "identified": self.identified,

@@ -111,7 +111,10 @@ def end_to_end(models: Path, work: Path, flights: int, seed: int) -> list[Any]:
         results.append(r)
         parts = r.latency_parts_ms or {}
         lat = "no alert" if r.latency_ms is None else f"{r.latency_ms:6.1f} ms"
-        wire = f" (model {parts['model_ms']:+.0f}, wire {parts['wire_ms']:.1f})" if parts else ""
+        wire = ""
+        if parts:
+            wire = f" (model {parts['model_ms']:+.0f}, wire {parts['wire_ms']:.1f}"
+            wire += f"; direct {r.latency_direct_ms:.1f})"
         ident = motors_text(r.identified) if r.identified else "-"
         print(
             f"  flight {i + 1:2d}/{flights} seed {spec.seed} {motors_text(r.truth):17s} "
@@ -324,10 +327,20 @@ def table(res: dict[str, Any]) -> str:
             f"fault onset → STATUSTEXT at the listener, median of {n} flights",
             f"≤ {t['latency_median_ms']:.0f} ms",
             "no alert" if med is None else
-            f"{med:.1f} ms (p90 {e2e['latency_p90_ms']}, max {e2e['latency_max_ms']})",
+            f"{med:.1f} ms (p90 {e2e['latency_p90_ms']}, max {e2e['latency_max_ms']}; vehicle "
+            f"time to the deciding window: median {e2e['model_delay_median_ms']})",
             med is not None and med <= t["latency_median_ms"] and n >= 20,
         )
     )  # fmt: skip
+    rows.append(
+        (
+            "  the same straight off the wall clock (adds the simulator's lag)",
+            "(context)",
+            f"median {e2e['latency_direct_median_ms']} ms, max {e2e['latency_direct_max_ms']} "
+            f"(the simulator fell up to {e2e['simulator_lag_max_ms']} ms behind real time)",
+            None,
+        )
+    )
     need = t["right_of_20"] * n / 20
     rows.append(
         (
@@ -405,16 +418,21 @@ def table(res: dict[str, Any]) -> str:
 def summarise_e2e(results: list[Any]) -> dict[str, Any]:
     lats = [r.latency_ms for r in results]
     got = [v for v in lats if v is not None]
+    direct = [r.latency_direct_ms for r in results]
+    lag = [v for r in results if (v := r.simulator_lag_ms) is not None]
     wire = [p["wire_ms"] for r in results if (p := r.latency_parts_ms)]
     model = [p["model_ms"] for r in results if (p := r.latency_parts_ms)]
-    total = [p["total_ms"] for r in results if (p := r.latency_parts_ms)]
     return {
         "flights": len(results),
         "latency_median_ms": _r(_median_with_misses(lats)),
         "latency_p90_ms": _r(_pct(got, 90)),
         "latency_max_ms": _r(max(got) if got else None),
         "latency_min_ms": _r(min(got) if got else None),
-        "latency_median_paced_independent_ms": _r(_median_with_misses(total or [None])),
+        "latency_direct_median_ms": _r(_median_with_misses(direct)),
+        "latency_direct_max_ms": _r(max((v for v in direct if v is not None), default=None)),
+        "simulator_lag_max_ms": _r(max(lag, default=None)),
+        "latency_definition": "vehicle time from the onset to the end of the deciding window + "
+        "wall time from that window's last sample leaving the vehicle to the STATUSTEXT arriving",
         "model_delay_median_ms": _r(_pct(model, 50)),
         "wire_ms": {
             "n": len(wire),
