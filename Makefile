@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup test test-fast lint format demo models evaluate clean
+.PHONY: setup test test-fast lint format demo bench models evaluate clean
 
 setup: $(STAMP)
 
@@ -29,6 +29,11 @@ format: setup
 
 demo: setup
 	$(BIN)/firmware-sim demo
+
+# The daemon's numbers end to end (docs/demo_bench.md): about 7 minutes; the table on stdout,
+# everything in build/bench.json
+bench: setup
+	$(BIN)/python -m fdid.bench --out build/bench.json
 
 # The shipped bundle in models/: the default campaign, the default recipe, export (see
 # models/README.md). Campaigns are resumable; each step can be re-run on its own.

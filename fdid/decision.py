@@ -146,8 +146,12 @@ class Decider:
 
 
 def fault_evidence(log_probs: np.ndarray, none_index: int) -> float:
-    """``log P(any fault) - log P(no fault)`` from class log-probabilities."""
-    return float(fault_evidence_batch(np.asarray(log_probs, np.float64)[None], none_index)[0])
+    """``log P(any fault) - log P(no fault)`` from class log-probabilities (one window, on the
+    daemon's hot path: plain numpy, a few microseconds)."""
+    lp = np.asarray(log_probs, np.float64)
+    others = np.delete(lp, none_index)
+    top = others.max()
+    return float(top + np.log(np.exp(others - top).sum()) - lp[none_index])
 
 
 def fault_evidence_batch(log_probs: np.ndarray, none_index: int) -> np.ndarray:
