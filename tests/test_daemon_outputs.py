@@ -31,7 +31,7 @@ RESUMED = Event("stream", 1, detail={"status": "resumed", "rate_hz": 200.0})
     [
         (Event("fault", 1, 9, 3, "partial", (2,), 0.8), ALERT, "FDID: PARTIAL LOSS M2 (RL) 80%"),
         (Event("fault", 1, 9.5, None, "unknown"), CRITICAL, "FDID: FAULT, CAUSE UNKNOWN (score 9.5)"),  # noqa: E501
-        (Event("anomaly", 1, 12.3, 8.1, "unknown"), CRITICAL, "FDID: ANOMALY (score 12.3 > 8.1)"),
+        (Event("anomaly", 1, 12.3, 8.1, "unknown"), CRITICAL, "FDID: ANOMALY (score 12.3/8.1)"),
         (Event("clear", 1, 1.0, 8.1), INFO, "FDID: CLEAR, IMU NORMAL AGAIN"),
         (
             Event("stream", 1, detail={"status": "too_slow", "rate_hz": 1.02, "required_hz": 90}),

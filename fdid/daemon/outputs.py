@@ -44,7 +44,9 @@ def _score(event: Event) -> str:
         return ""
     if event.threshold is None or not math.isfinite(event.threshold):
         return f" (score {event.score:.3g})"
-    return f" (score {event.score:.3g} > {event.threshold:.3g})"
+    # "score/threshold": the deciding window's score may sit below the threshold (the debounce
+    # counts earlier windows; the classifier trigger fires on its own evidence)
+    return f" (score {event.score:.3g}/{event.threshold:.3g})"
 
 
 def statustext(event: Event) -> tuple[int, str]:
