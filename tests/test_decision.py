@@ -195,3 +195,19 @@ def test_reset_forgets_a_pending_trigger():
     dec.reset()
     assert dec.step(T0 + STEP, 8.0, clf.at(1)) == []  # only one of the last 3 above
     assert clf.calls == []
+
+
+def test_fault_evidence_for_one_window_equals_the_batch_form_and_the_definition():
+    from fdid.decision import fault_evidence, fault_evidence_batch
+
+    rng = np.random.default_rng(1)
+    probs = rng.dirichlet(np.ones(len(DEFAULT_CLASSES)), size=40)
+    probs[0] = 1e-15  # a confident fault: the log form keeps it finite and ordered
+    probs[0, 3] = 1.0 - 1e-15 * (len(DEFAULT_CLASSES) - 1)
+    logp = np.log(probs)
+    batch = fault_evidence_batch(logp, 0)
+    single = np.array([fault_evidence(row, 0) for row in logp])
+    np.testing.assert_allclose(single, batch, rtol=1e-12, atol=1e-12)
+    want = np.log(1.0 - probs[1:, 0]) - np.log(probs[1:, 0])
+    np.testing.assert_allclose(batch[1:], want, rtol=1e-9)
+    assert batch[0] > 30.0  # log(1/1e-15) ≈ 34.5, far beyond a clipped probability's 20.7
