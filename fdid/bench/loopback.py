@@ -84,6 +84,16 @@ def interruptible() -> Any:
 
 
 # --- /proc -----------------------------------------------------------------------------------
+def terminate(proc: subprocess.Popen) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within STOP_TIMEOUT_S."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process (all its threads), in seconds."""
     with open(f"/proc/{pid}/stat") as f:
@@ -271,12 +281,7 @@ class Daemon:
             with contextlib.suppress(OSError):
                 self.peak = memory_mb(self.pid)
             t0 = time.monotonic()
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+            terminate(self.proc)
             self.stop_s = time.monotonic() - t0
         self.notify.close()
         self._stderr.close()
@@ -340,12 +345,7 @@ class Vehicle:
 
     def stop(self) -> None:
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+            terminate(self.proc)
         self._thread.join(2.0)
         if self.proc.stdout is not None:
             self.proc.stdout.close()

@@ -29,8 +29,6 @@ class AutoEncConfig:
     lstm_units: int = 32
     lstm_layers: int = 2
     tail: int = 5  # the error vector also covers the last ``tail`` samples, where a fault begins
-    latent: int = 0  # > 0: a linear bottleneck of this size after the encoder's final states
-    predict_tail: bool = False  # the encoder sees all but the tail, which must be forecast
     eps: float = 1e-3  # floor inside the log of the errors (normalised units)
 
     def as_dict(self) -> dict:
@@ -74,11 +72,7 @@ class AutoEnc(nn.Module):
             cfg.conv.filters[-1], h, cfg.lstm_layers, batch_first=True, bidirectional=True
         )
         self.decoder = nn.LSTM(2 * h, h, cfg.lstm_layers, batch_first=True, bidirectional=True)
-        self.squeeze = (
-            nn.Sequential(nn.Linear(2 * h, cfg.latent), nn.Tanh(), nn.Linear(cfg.latent, 2 * h))
-            if cfg.latent > 0
-            else nn.Identity()
-        )
+
         back: list[nn.Module] = []
         c = 2 * h
         outs = [*reversed(cfg.conv.filters[:-1]), cfg.channels]
@@ -91,11 +85,9 @@ class AutoEnc(nn.Module):
 
     def embed(self, x: torch.Tensor) -> torch.Tensor:
         """(B, T, C) → (B, 2H): the top encoder layer's final forward and backward states."""
-        if self.cfg.predict_tail:
-            x = x[:, : x.shape[1] - self.cfg.tail, :]
         z = self.front(x.transpose(1, 2)).transpose(1, 2)
         _, (h, _) = self.encoder(z)
-        return self.squeeze(torch.cat([h[-2], h[-1]], dim=1))
+        return torch.cat([h[-2], h[-1]], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, T, C) → reconstruction (B, T, C)."""
