@@ -175,11 +175,12 @@ def keep_signal_handlers():
 TINY_RECIPE = """\
 seed: 3
 threads: 1
-data: {val_fraction: 0.3, max_normal_windows: 3000, detector_stride: 4}
+data: {val_fraction: 0.3, max_normal_windows: 3000, detector_stride: 4, classify_stride: 2}
 autoenc: {lstm_units: 8, conv: {filters: [16, 16, 16]}}
 dclnn: {lstm_units: 16, dense: 32, conv: {filters: [16, 16, 16]}}
 optim_autoenc: {epochs: 2, batch: 256}
 optim_dclnn: {epochs: 2, batch: 256}
+hard_negatives: {count: 40, epochs: 1}
 """
 
 

@@ -26,6 +26,8 @@ def test_checkpoint_carries_recipe_and_split(tiny_checkpoint: Path) -> None:
     assert train and val and not train & val  # split by flight
     assert len(state["classes"]) == 20 and state["classes"][0] == "none"
     assert state["threshold"] > 0
+    assert cfg["hard_negatives"]["count"] == 40
+    assert [h["epoch"] for h in state["history"]["dclnn"]] == [1, 2, 1]  # + hard negatives
 
 
 def test_bundle_manifest_and_parity(tiny_bundle: Path) -> None:
@@ -200,3 +202,32 @@ def test_recipe_errors_name_the_key(tmp_path: Path, text: str, message: str) -> 
     f.write_text(text)
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
         load_config(f)
+
+
+def test_hard_negatives_are_the_most_fault_like_normal_windows(tiny_campaign: Path) -> None:
+    """The mined windows are normal (before any onset) and have the highest fault evidence."""
+    import dataclasses
+
+    import torch
+
+    from fdid.dataset import load_campaign
+    from fdid.decision import fault_evidence_batch
+    from fdid.learn.config import HardNegativeConfig, TrainConfig, consistent
+    from fdid.learn.data import normal_windows
+    from fdid.learn.models import Dclnn
+    from fdid.learn.train import _hard_negatives, _log_probs
+    from fdid.windows import Normaliser
+
+    torch.manual_seed(0)
+    cfg = consistent(
+        dataclasses.replace(TrainConfig(), hard_negatives=HardNegativeConfig(count=7, stride=3))
+    )
+    net = Dclnn(dataclasses.replace(cfg.dclnn, lstm_units=8, dense=16)).eval()
+    flights = load_campaign(tiny_campaign, 100.0, "auto")
+    allx, _ = normal_windows(flights, cfg.data, 3)
+    norm = Normaliser.fit(allx)
+    hx = _hard_negatives(net, norm, flights, cfg)
+    assert hx.shape == (7, 25, 6)
+    e_all = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(allx)), 0))[::-1]
+    e_hard = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(hx)), 0))[::-1]
+    assert np.allclose(e_hard, e_all[:7], atol=1e-5)

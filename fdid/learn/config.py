@@ -29,6 +29,20 @@ class DataConfig:
     partial_max_factor: float = 0.7  # partial losses milder than this are not a class example
     none_share: float = 0.5  # share of "no fault" windows in the classifier's training set
     none_weight: float = 0.5  # share of the classifier's loss weight on "no fault"
+    classify_stride: int = 1  # samples between a faulty flight's classifier windows
+
+
+@dataclass(frozen=True)
+class HardNegativeConfig:
+    """After the classifier's first fit: the training normal windows it finds most fault-like
+    join its training set (``repeats`` times) as "no fault", and it trains on for ``epochs``.
+    The false-alarm rate is set by these rare windows, which random sampling almost never draws."""
+
+    count: int = 0  # 0: off
+    repeats: int = 3
+    stride: int = 2  # stride of the normal windows searched
+    epochs: int = 4
+    lr: float = 5e-4
 
 
 @dataclass(frozen=True)
@@ -49,6 +63,7 @@ class TrainConfig:
     dclnn: DclnnConfig = field(default_factory=lambda: DclnnConfig(lstm_units=64))
     optim_autoenc: OptimConfig = field(default_factory=OptimConfig)
     optim_dclnn: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
+    hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
 
     def as_dict(self) -> dict[str, Any]:
@@ -110,8 +125,11 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         n_ch = len(channel_indices(cfg.data.channels))
     except ValueError as e:
         raise ConfigError(f"data.channels: {e}") from None
-    if cfg.data.window < 8 or cfg.data.stride < 1:
-        raise ConfigError("data.window must be ≥ 8 and data.stride ≥ 1")
+    if cfg.data.window < 8 or cfg.data.stride < 1 or cfg.data.classify_stride < 1:
+        raise ConfigError("data.window must be ≥ 8, data.stride and data.classify_stride ≥ 1")
+    hn = cfg.hard_negatives
+    if hn.count < 0 or hn.repeats < 1 or hn.stride < 1 or hn.epochs < 0:
+        raise ConfigError("hard_negatives: need count ≥ 0, repeats ≥ 1, stride ≥ 1, epochs ≥ 0")
     if not 0 < cfg.data.rate_hz <= 1000:
         raise ConfigError("data.rate_hz must be in (0, 1000]")
     if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:
@@ -125,4 +143,12 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
     )
 
 
-__all__ = ["ConvFront", "DataConfig", "DecisionConfig", "OptimConfig", "TrainConfig", "load_config"]
+__all__ = [
+    "ConvFront",
+    "DataConfig",
+    "DecisionConfig",
+    "HardNegativeConfig",
+    "OptimConfig",
+    "TrainConfig",
+    "load_config",
+]

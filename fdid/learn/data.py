@@ -45,7 +45,8 @@ def classifier_windows(
     classes: tuple[FaultClass, ...] = DEFAULT_CLASSES,
 ) -> ClassifierSet:
     """Windows ending from onset + 20 ms to onset + ``classify_after_s`` (before impact), at
-    stride 1, labelled with the flight's class; plus a share of normal windows as "none"."""
+    ``classify_stride``, labelled with the flight's class; plus a share of normal windows as
+    "none"."""
     ch = channel_indices(cfg.channels)
     index = {c: i for i, c in enumerate(classes)}
     xs, ys, ds = [], [], []
@@ -55,7 +56,7 @@ def classifier_windows(
             continue
         if cls.kind == "partial" and f.thrust_factor > cfg.partial_max_factor:
             continue
-        x, t = f.windows(cfg.window, 1, ch)
+        x, t = f.windows(cfg.window, cfg.classify_stride, ch)
         lo = f.onset_usec + CLASSIFY_FROM_S * 1e6
         hi = f.onset_usec + cfg.classify_after_s * 1e6
         if f.impact_usec is not None:

@@ -20,7 +20,7 @@ from fdid.learn.config import OptimConfig, TrainConfig
 from fdid.learn.data import classifier_windows, normal_windows
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, debounced, select_threshold
-from fdid.windows import Normaliser
+from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
 
@@ -146,6 +146,34 @@ def _log_probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, net.cfg.n_classes), np.float32)
 
 
+def _hard_negatives(
+    net: Dclnn, norm: Normaliser, flights: list[FlightData], cfg: TrainConfig
+) -> np.ndarray:
+    """(K, W, C) raw training normal windows with the highest fault evidence."""
+    hn = cfg.hard_negatives
+    none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
+    best_x: list[np.ndarray] = []
+    best_e: list[np.ndarray] = []
+    for x in normal_windows(flights, cfg.data, hn.stride)[1]:  # per flight: bounded memory
+        if not len(x):
+            continue
+        e = fault_evidence_batch(_log_probs(net, norm.apply(x)), none)
+        top = np.argsort(e)[::-1][: hn.count]
+        best_x.append(x[top])
+        best_e.append(e[top])
+    if not best_x:
+        return np.zeros((0, cfg.data.window, len(channel_indices(cfg.data.channels))))
+    e = np.concatenate(best_e)
+    top = np.argsort(e)[::-1][: hn.count]
+    log.info(
+        "hard negatives: %d normal windows with fault evidence %.2f to %.2f",
+        len(top),
+        e[top[0]],
+        e[top[-1]],
+    )
+    return np.concatenate(best_x)[top]
+
+
 @dataclass
 class TrainResult:
     autoenc: AutoEnc
@@ -229,6 +257,31 @@ def train(
         cfg.seed + 1,
         metric=accuracy,
     )
+    hn = cfg.hard_negatives
+    if hn.count and hn.epochs:
+        hx = _hard_negatives(net, norm, train_f, cfg)
+        x2 = np.concatenate([ct.x, np.repeat(hx, hn.repeats, axis=0)])
+        y2 = np.concatenate([ct.y, np.zeros(len(hx) * hn.repeats, np.int64)])
+        counts2 = np.bincount(y2, minlength=len(DEFAULT_CLASSES))
+        weights2 = torch.tensor(_class_weights(counts2, dc.none_weight), dtype=torch.float32)
+        cl_hist += _fit(
+            "dclnn (hard negatives)",
+            net,
+            nn.CrossEntropyLoss(weight=weights2),
+            torch.from_numpy(norm.apply(x2)),
+            torch.from_numpy(y2),
+            torch.from_numpy(norm.apply(cv.x)),
+            torch.from_numpy(cv.y),
+            OptimConfig(
+                epochs=hn.epochs,
+                batch=cfg.optim_dclnn.batch,
+                lr=hn.lr,
+                weight_decay=cfg.optim_dclnn.weight_decay,
+                patience=hn.epochs,
+            ),
+            cfg.seed + 2,
+            metric=accuracy,
+        )
     fault_choice = None
     if d.classifier_trigger:
         none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
