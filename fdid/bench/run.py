@@ -128,7 +128,19 @@ def end_to_end(models: Path, work: Path, flights: int, seed: int) -> list[Any]:
 
 
 # --- (b) CPU -----------------------------------------------------------------------------------
-def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: float) -> dict:
+def cpu_run(
+    models: Path,
+    work: Path,
+    imu_hz: float,
+    warm_s: float,
+    window_s: float,
+    probe: Any = None,
+    record: Path | None = None,
+) -> dict:
+    """``probe(daemon, "start" | "end")``, if given, is called at both ends of the window;
+    ``record`` keeps the flight's tlog there."""
+    import shutil
+
     from fdid.bench.loopback import FlightSpec, cpu_seconds, fly
 
     spec = FlightSpec(seed=11, motors=None, mission="hover", imu_hz=imu_hz,
@@ -140,6 +152,8 @@ def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: fl
         while vehicle.line("start") is None and vehicle.proc.poll() is None:
             time.sleep(0.01)
         time.sleep(warm_s)
+        if probe is not None:
+            probe(daemon, "start")
         c0, v0, w0 = daemon.cpu_seconds(), cpu_seconds(vehicle.proc.pid), time.monotonic()
         n0 = len(statuses)
         per_s: list[float] = []
@@ -150,6 +164,8 @@ def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: fl
             per_s.append(100 * (c - c_prev) / (w - w_prev))
             c_prev, w_prev = c, w
         c1, v1, w1 = daemon.cpu_seconds(), cpu_seconds(vehicle.proc.pid), time.monotonic()
+        if probe is not None:
+            probe(daemon, "end")
         out["window_s"] = round(w1 - w0, 3)
         out["cpu_pct"] = round(100 * (c1 - c0) / (w1 - w0), 2)
         out["cpu_pct_per_second"] = {
@@ -162,12 +178,18 @@ def cpu_run(models: Path, work: Path, imu_hz: float, warm_s: float, window_s: fl
         out["memory_mb"] = {k: round(v, 1) for k, v in daemon.memory().items()}
         out["status_during_window"] = sorted(set(statuses[n0:] or statuses[-1:]))
 
-    r = fly(spec, models, work / f"cpu{imu_hz:g}", on_status=statuses.append, during=during)
+    r = fly(spec, models, work / f"cpu{imu_hz:g}", on_status=statuses.append, during=during,
+            record=record is not None)  # fmt: skip
+    if record is not None and r.tlog is not None:
+        shutil.copyfile(r.tlog, record)
     log = (r.events, (work / f"cpu{imu_hz:g}" / "fdid-run.log").read_text(errors="replace"))
-    m = re.search(r"stopped: (\d+) IMU samples, (\d+) events, (\d+) frames", log[1])
+    m = re.search(r"stopped: (\d+) IMU samples, (\d+) events, (\d+) frames(?: \(and (\d+))?",
+                  log[1])  # fmt: skip
     if m:
-        out["daemon_imu_samples"], out["daemon_events"], out["daemon_frames"] = map(int, m.groups())
-        out["frames_per_s"] = round(int(m.group(3)) / spec.duration, 0)
+        out["daemon_imu_samples"], out["daemon_events"] = int(m.group(1)), int(m.group(2))
+        out["daemon_frames"] = int(m.group(3)) + int(m.group(4) or 0)
+        out["daemon_frames_crc_checked"] = int(m.group(3))
+        out["frames_per_s"] = round(out["daemon_frames"] / spec.duration, 0)
     out["alerts"] = len(r.alerts)
     out["ready_s"] = round(r.ready_s or 0.0, 3)
     out["peak_rss_mb"] = round(r.memory_mb.get("VmHWM", 0.0), 1)

@@ -1,0 +1,247 @@
+"""``python -m fdid.bench.cpu``: where ``fdid run``'s CPU goes, measured two ways.
+
+``live`` (the default) is make bench's (b) on its own: a fault-free hover streamed in real time to
+``fdid run``, the daemon's user and system time from ``/proc`` over a steady window, plus its
+context switches a second; ``--py-spy FILE`` samples the daemon meanwhile (a raw py-spy profile,
+native frames included) and ``--record TLOG`` keeps the flight.
+
+``replay TLOG`` feeds a recorded flight through the daemon's own ``Service.handle_bytes`` in this
+process, datagram by datagram (alert log, a UDP alert link, the daemon's log to a file), and
+reports CPU seconds per vehicle second: ``--paced`` sleeps to the tlog's wall stamps as a live
+link would (the loop woken about 100 times a second, as live), otherwise it runs flat out.
+``--cprofile FILE`` writes a cProfile of the run (pstats format).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import resource
+import socket
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+
+def context_switches(pid: int) -> tuple[int, int]:
+    """(voluntary, involuntary) context switches of a process so far."""
+    text = Path(f"/proc/{pid}/status").read_text()
+    vol = re.search(r"^voluntary_ctxt_switches:\s+(\d+)", text, re.M)
+    inv = re.search(r"^nonvoluntary_ctxt_switches:\s+(\d+)", text, re.M)
+    return (int(vol.group(1)) if vol else 0, int(inv.group(1)) if inv else 0)
+
+
+def user_system_seconds(pid: int) -> tuple[float, float]:
+    """User and system CPU seconds of a process (all threads)."""
+    from fdid.bench.loopback import CLK_TCK
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK
+
+
+def _self_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+class _Recorded:
+    """An ONNX session stand-in: records a real session's outputs, then plays them back in the
+    same order (the replay is deterministic), so a run without the models' cost decides alike."""
+
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.outputs: list[Any] = []
+        self.playing = -1
+
+    def run(self, names: Any, feeds: dict[str, Any]) -> Any:
+        if self.playing < 0:
+            out = self.session.run(names, feeds)
+            self.outputs.append(out)
+            return out
+        self.playing += 1
+        return self.outputs[self.playing - 1]
+
+
+def replay(
+    models: Path, tlog: Path, paced: bool, work: Path, stub_models: bool = False
+) -> dict[str, Any]:
+    """CPU seconds per vehicle second of ``Service.handle_bytes`` (and ``tick``) over ``tlog``;
+    ``stub_models``: the ONNX sessions' outputs recorded in a first pass and played back, so
+    that what is left is the daemon's own cost."""
+    if stub_models:
+        from fdid.bundle import load_bundle
+
+        bundle = load_bundle(models, threads=1)
+        bundle.detector = _Recorded(bundle.detector)
+        bundle.classifier = _Recorded(bundle.classifier)
+        _replay(bundle, tlog, False, work)
+        bundle.detector.playing = bundle.classifier.playing = 0
+        out = _replay(bundle, tlog, paced, work)
+        out["mode"] += ", models' outputs played back"
+        return out
+    from fdid.bundle import load_bundle
+
+    return _replay(load_bundle(models, threads=1), tlog, paced, work)
+
+
+def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
+    from fdid.daemon import config as config_mod
+    from fdid.daemon.alertlog import AlertLog
+    from fdid.daemon.link import Link
+    from fdid.daemon.service import Service
+    from fdid.pipeline import Pipeline
+    from fdid.tlog import scan_frames
+
+    root = logging.getLogger()
+    handler = logging.FileHandler(work / "replay-daemon.log")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.INFO)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setblocking(False)
+    link = Link(f"udpout:127.0.0.1:{sink.getsockname()[1]}")
+    link.poll(0.0)
+    pipe = Pipeline(bundle)
+    alert_log = AlertLog(work / "replay-alerts.jsonl")
+    svc = Service(config_mod.load(None), pipe, None, [link], alert_log)
+    data = tlog.read_bytes()
+    # the datagrams grouped by their wall stamp (the vehicle sends a burst every 10 ms)
+    bursts: list[tuple[float, list[bytes]]] = []
+    for _msgid, start, end in scan_frames(data):
+        stamp = int.from_bytes(data[start - 8 : start], "big") / 1e6
+        if bursts and abs(stamp - bursts[-1][0]) < 1e-3:
+            bursts[-1][1].append(data[start:end])
+        else:
+            bursts.append((stamp, [data[start:end]]))
+    t_first = bursts[0][0]
+    wall0 = time.monotonic()
+    c0 = _self_cpu()
+    busy = 0.0  # thread CPU time inside the daemon's code, without the sleeps
+    thread_time = time.thread_time
+    for stamp, frames in bursts:
+        if paced:
+            delay = wall0 + (stamp - t_first) - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        b0 = thread_time()
+        for frame in frames:
+            svc.handle_bytes(frame, stamp, True)
+        svc.tick(stamp)
+        busy += thread_time() - b0
+        try:
+            while sink.recv(4096):
+                pass
+        except BlockingIOError:
+            pass
+    cpu = _self_cpu() - c0
+    wall = time.monotonic() - wall0
+    alert_log.close()
+    link.close()
+    sink.close()
+    root.handlers[:] = []
+    handler.close()
+    vehicle_s = bursts[-1][0] - t_first
+    return {
+        "mode": "replay, paced" if paced else "replay, flat out",
+        "vehicle_s": round(vehicle_s, 2),
+        "wall_s": round(wall, 2),
+        "cpu_s": round(cpu, 3),
+        "cpu_pct_of_vehicle_time": round(100 * cpu / vehicle_s, 2),
+        "daemon_code_pct_of_vehicle_time": round(100 * busy / vehicle_s, 2),
+        "frames": svc.scanner.stats.frames,
+        "imu_samples": svc.counts["imu"],
+        "windows": pipe.stats["windows"],
+        "events": len(svc.events),
+    }
+
+
+def live(
+    models: Path, hz: float, window_s: float, py_spy: Path | None, record: Path | None
+) -> dict[str, Any]:
+    """make bench's CPU run with context switches, the user/system split and optional py-spy."""
+    import shutil
+    import subprocess
+
+    from fdid.bench.run import cpu_run
+
+    extra: dict[str, Any] = {}
+
+    def probe(daemon: Any, phase: str) -> None:
+        if phase == "start":
+            extra["t0"] = time.monotonic()
+            extra["ctx0"] = context_switches(daemon.pid)
+            extra["us0"] = user_system_seconds(daemon.pid)
+            if py_spy is not None:
+                exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
+                cmd = [exe, "record", "--pid", str(daemon.pid), "-d", f"{window_s:g}", "-r", "397",
+                       "-f", "raw", "--native", "-o", str(py_spy)]  # fmt: skip
+                extra["spy"] = subprocess.Popen(
+                    cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+                )
+            return
+        dt = time.monotonic() - extra["t0"]
+        c1, u1 = context_switches(daemon.pid), user_system_seconds(daemon.pid)
+        extra["voluntary_switches_per_s"] = round((c1[0] - extra["ctx0"][0]) / dt, 1)
+        extra["involuntary_switches_per_s"] = round((c1[1] - extra["ctx0"][1]) / dt, 1)
+        extra["user_pct"] = round(100 * (u1[0] - extra["us0"][0]) / dt, 2)
+        extra["system_pct"] = round(100 * (u1[1] - extra["us0"][1]) / dt, 2)
+
+    out = cpu_run(models, Path(tempfile.mkdtemp(prefix="fdid-cpu-")), hz, 3.0, window_s,
+                  probe=probe, record=record)  # fmt: skip
+    spy = extra.pop("spy", None)
+    if spy is not None:
+        spy.wait(30)
+    for k in ("t0", "ctx0", "us0"):
+        extra.pop(k, None)
+    out.update(extra)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m fdid.bench.cpu", description=__doc__.split("\n")[0])
+    p.add_argument("mode", nargs="?", choices=("live", "replay"), default="live")
+    p.add_argument("tlog", nargs="?", type=Path, help="replay: the recorded flight")
+    p.add_argument("--models", type=Path, help="model bundle (default: the shipped models/)")
+    p.add_argument("--hz", type=float, default=200.0, help="live: IMU rate (default 200)")
+    p.add_argument("--window", type=float, default=10.0, help="live: steady window, s")
+    p.add_argument("--py-spy", type=Path, metavar="FILE", help="live: raw py-spy profile here")
+    p.add_argument("--record", type=Path, metavar="TLOG", help="live: keep the flight's tlog")
+    p.add_argument("--paced", action="store_true", help="replay: at the tlog's own pace")
+    p.add_argument("--stub-models", action="store_true",
+                   help="replay: the models' outputs recorded first, then played back")  # fmt: skip
+    p.add_argument("--cprofile", type=Path, metavar="FILE", help="replay: cProfile stats here")
+    args = p.parse_args(argv)
+    from firmware_sim.demo import default_models
+
+    models = (args.models or default_models()).resolve()
+    load = Path("/proc/loadavg").read_text().split()[:3]
+    if args.mode == "live":
+        out = live(models, args.hz, args.window, args.py_spy, args.record)
+    else:
+        if args.tlog is None:
+            p.error("replay needs a TLOG")
+        with tempfile.TemporaryDirectory(prefix="fdid-cpu-") as tmp:
+            run = (models, args.tlog, args.paced, Path(tmp), args.stub_models)
+            if args.cprofile:
+                import cProfile
+
+                prof = cProfile.Profile()
+                out = prof.runcall(replay, *run)
+                prof.dump_stats(args.cprofile)
+            else:
+                out = replay(*run)
+    out["loadavg_before"] = " ".join(load)
+    out["loadavg_after"] = " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    for k, v in out.items():
+        if k != "status_during_window":
+            print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
