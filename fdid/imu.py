@@ -7,6 +7,7 @@ into an :class:`ImuSample` with :func:`decode_imu`, so all of them see the same 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,24 +62,71 @@ def decode_imu(msg: Any) -> ImuSample | None:
     caller can count and log them instead of feeding them to the models.
     """
     kind = msg.get_type()
-    if kind == "HIGHRES_IMU":
-        t = int(msg.time_usec)
-        accel = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
-        gyro = (float(msg.xgyro), float(msg.ygyro), float(msg.zgyro))
-        mag = (float(msg.xmag), float(msg.ymag), float(msg.zmag))
-    elif kind == "RAW_IMU" or kind.startswith("SCALED_IMU"):
-        t = int(msg.time_usec) if kind == "RAW_IMU" else int(msg.time_boot_ms) * 1000
-        accel = (mg_to_accel(msg.xacc), mg_to_accel(msg.yacc), mg_to_accel(msg.zacc))
-        gyro = (mrads_to_gyro(msg.xgyro), mrads_to_gyro(msg.ygyro), mrads_to_gyro(msg.zgyro))
-        mag = (mgauss_to_mag(msg.xmag), mgauss_to_mag(msg.ymag), mgauss_to_mag(msg.zmag))
+    if kind in ("HIGHRES_IMU", "RAW_IMU"):
+        t = msg.time_usec
+    elif kind.startswith("SCALED_IMU"):
+        t = int(msg.time_boot_ms) * 1000
     else:
         return None
+    return _sample(kind, t, *(getattr(msg, f) for f in _NINE), int(msg.get_srcSystem()))
+
+
+_NINE = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag")
+
+
+def _sample(kind: str, t: Any, *v: Any) -> ImuSample:
+    """The one conversion of every path: MAVLink's fields (time, nine channels, system id) →
+    a checked :class:`ImuSample` in SI."""
+    if kind == "HIGHRES_IMU":
+        accel = (float(v[0]), float(v[1]), float(v[2]))
+        gyro = (float(v[3]), float(v[4]), float(v[5]))
+        mag = (float(v[6]), float(v[7]), float(v[8]))
+    else:
+        accel = (mg_to_accel(v[0]), mg_to_accel(v[1]), mg_to_accel(v[2]))
+        gyro = (mrads_to_gyro(v[3]), mrads_to_gyro(v[4]), mrads_to_gyro(v[5]))
+        mag = (mgauss_to_mag(v[6]), mgauss_to_mag(v[7]), mgauss_to_mag(v[8]))
     _check(kind, accel, MAX_ACCEL_MSS, "acceleration")
     _check(kind, gyro, MAX_GYRO_RADS, "angular rate")
     _check(kind, mag, MAX_MAG_GAUSS, "magnetic field")
+    t = int(t)
     if t < 0:
         raise ImuDecodeError(f"{kind}: negative time")
-    return ImuSample(t, accel, gyro, mag, kind, int(msg.get_srcSystem()))
+    return ImuSample(t, accel, gyro, mag, kind, v[9])
+
+
+class FrameImuDecoder:
+    """IMU samples straight from CRC-checked MAVLink frames, without pymavlink's message objects
+    (and its second CRC check in Python): the payload layout (wire order, MAVLink 2's trailing
+    zeros restored) comes from the dialect's message classes, the conversion is
+    :func:`decode_imu`'s, so the samples are the same (``tests/test_imu_decode.py`` checks)."""
+
+    def __init__(self, mavlink_map: dict[int, Any]) -> None:
+        # message id → (name, payload struct, wire index of the time field and of the nine)
+        self._layout: dict[int, tuple[str, struct.Struct, tuple[int, ...]]] = {}
+        for name, mid in IMU_MSG_IDS.items():
+            cls = mavlink_map[mid]
+            wire = list(cls.ordered_fieldnames)
+            time_field = "time_boot_ms" if name.startswith("SCALED_IMU") else "time_usec"
+            idx = tuple(wire.index(f) for f in (time_field, *_NINE))
+            self._layout[mid] = (name, cls.unpacker, idx)
+
+    def decode(self, frame: bytes, msg_id: int, mavlink1: bool) -> ImuSample | None:
+        """One whole frame (header, payload, CRC, any signature) of message ``msg_id``."""
+        layout = self._layout.get(msg_id)
+        if layout is None:
+            return None
+        kind, st, idx = layout
+        head = 6 if mavlink1 else 10
+        payload = frame[head : head + frame[1]]
+        size = st.size
+        if len(payload) != size:  # MAVLink 2 drops trailing zeros; extensions we do not know
+            payload = (payload + bytes(size))[:size]
+        v = st.unpack(payload)
+        t = v[idx[0]]
+        if kind.startswith("SCALED_IMU"):
+            t = int(t) * 1000
+        sysid = frame[3] if mavlink1 else frame[5]
+        return _sample(kind, t, *(v[i] for i in idx[1:]), sysid)
 
 
 def _check(kind: str, values: tuple[float, float, float], limit: float, what: str) -> None:

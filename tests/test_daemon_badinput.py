@@ -99,5 +99,6 @@ def test_bad_input_is_counted_never_fed_never_fatal(tmp_path: Path):
     assert bad["bad_crc"] + bad["truncated"] + bad["bad_header"] + bad["unknown_id"] > 0
     assert bad["junk_bytes"] > 10_000
     assert bad["imu_other_system"] >= 50 and bad["mavlink1"] >= 100
-    assert svc.counts["other"] >= n_flood  # the flood was read, not dropped by the kernel
+    # the flood was read, not dropped by the kernel (counted unchecked once HIGHRES_IMU is chosen)
+    assert svc.counts["other"] + svc.scanner.stats.unchecked >= n_flood
     assert svc.tracker.vehicle.system_id == 1

@@ -2,9 +2,13 @@
 
 pymavlink's own parser drops a whole claimed frame when its CRC is bad, so a corrupt header can
 swallow the intact frames behind it. This scanner instead moves on by one byte after any bad
-candidate, so every intact frame is found, and it checks CRCs with fastcrc so that the frames the
-daemon does not need (most of them) cost a few microseconds and no Python decoding. Only the
-frames the daemon acts on are decoded, by pymavlink (see :mod:`fdid.daemon.service`).
+candidate, so every intact frame is found, and it checks CRCs with fastcrc. Only the frames the
+daemon acts on are decoded (see :mod:`fdid.daemon.service`).
+
+A datagram that is exactly one frame (what autopilots and routers send) takes a short path. Once
+the daemon knows which message ids it acts on (``used_ids``), such a datagram of another id is
+only counted (``unchecked``), its CRC not checked, if no other frame could start inside it (no
+magic byte after its first): nothing in it is used and nothing behind it can be lost.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ class FramerStats:
     bad_header: int = 0  # MAVLink 2 candidates with unknown incompatibility flags
     junk_bytes: int = 0  # bytes that belong to no frame
     truncated: int = 0  # candidates cut off by the end of a datagram
+    unchecked: int = 0  # whole-datagram frames of unused ids, counted without a CRC check
 
     def bad_total(self) -> int:
         return self.bad_crc + self.unknown_id + self.bad_header + self.truncated
@@ -71,14 +76,21 @@ class FrameScanner:
         self._crc = fastcrc.crc16.mcrf4xx
         self._extras = crc_extras() if extras is None else extras
         self._magic = _MAGIC if accept_mavlink1 else _MAGIC_V2
+        self._v1 = accept_mavlink1
         self._tail = b""
         self.stats = FramerStats()
+        # the ids the caller acts on; None: all (every frame is CRC-checked and returned)
+        self.used_ids: frozenset[int] | None = None
 
     def reset(self) -> None:
         """Forget a partial frame (after the link was reopened)."""
         self._tail = b""
 
     def feed(self, data: bytes, datagram: bool = False) -> list[Frame]:
+        if datagram and not self._tail:
+            whole = self._whole(data)
+            if whole is not None:
+                return whole
         buf = self._tail + data if self._tail else data
         self._tail = b""
         out: list[Frame] = []
@@ -150,3 +162,45 @@ class FrameScanner:
         if i < n:  # an incomplete candidate: wait for the rest (stream links only)
             self._tail = bytes(buf[i:])
         return out
+
+    def _whole(self, data: bytes) -> list[Frame] | None:
+        """A datagram that is exactly one good frame (or one frame of an unused id with no magic
+        byte inside): its frames; None for anything else, which the byte scanner then takes
+        (and counts) as before."""
+        n = len(data)
+        if n < 8:
+            return None
+        if data[0] == _V2:
+            if n < 12 or data[2] & 0xFE:
+                return None
+            sig = 13 if data[2] & 1 else 0
+            if 12 + data[1] + sig != n:
+                return None
+            msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
+            crc_end = n - 2 - sig
+            v1 = False
+        elif data[0] == _V1 and self._v1:
+            if 8 + data[1] != n:
+                return None
+            msg_id = data[5]
+            crc_end = n - 2
+            v1 = True
+        else:
+            return None
+        extra = self._extras.get(msg_id)
+        if extra is None:
+            return None
+        st = self.stats
+        used = self.used_ids
+        if used is not None and msg_id not in used and self._magic.search(data, 1) is None:
+            st.unchecked += 1
+            st.mavlink1 += v1
+            return []
+        if self._crc(data[1:crc_end] + bytes((extra,))) != data[crc_end] | (data[crc_end + 1] << 8):
+            return None
+        st.frames += 1
+        data = bytes(data)
+        if v1:
+            st.mavlink1 += 1
+            return [Frame(msg_id, data[3], data[4], True, data)]
+        return [Frame(msg_id, data[5], data[6], False, data)]

@@ -2,11 +2,12 @@
 ``fdid replay`` (a recorded tlog fed through :meth:`Service.handle_bytes` with its timestamps).
 
 Bytes → CRC-checked frames (:mod:`fdid.daemon.framer`) → only the messages the daemon acts on are
-decoded by pymavlink: the vehicle's HEARTBEAT and EXTENDED_SYS_STATE, COMMAND_ACK and the chosen
-IMU message, which :func:`fdid.imu.decode_imu` turns into a sample for ``Pipeline.push``. The
-pipeline's events are forwarded (alert log, STATUSTEXT, FDID_FAULT) only while the stream is fast
-enough and, by default, while the vehicle is armed and airborne. Bad input is counted and logged at
-a limited rate; it never raises out of here.
+decoded: the vehicle's HEARTBEAT and EXTENDED_SYS_STATE and COMMAND_ACK by pymavlink, the chosen
+IMU message by :class:`fdid.imu.FrameImuDecoder` straight from the frame's bytes (the numbers of
+:func:`fdid.imu.decode_imu`, without pymavlink's message objects) into a sample for
+``Pipeline.push``. The pipeline's events are forwarded (alert log, STATUSTEXT, FDID_FAULT) only
+while the stream is fast enough and, by default, while the vehicle is armed and airborne. Bad
+input is counted and logged at a limited rate; it never raises out of here.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from fdid.daemon.outputs import (
 )
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
 from fdid.events import Event
-from fdid.imu import IMU_MSG_IDS, ImuDecodeError, ImuSample, decode_imu
+from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +48,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_RAW_SENSORS = 1
 MAV_RESULT_ACCEPTED = 0
 TICK_S = 0.05  # timers (heartbeat, rate checks, watchdog, status) run at most this often
+STATUS_REFRESH_S = 5.0  # STATUS= with only a new rate figure is sent at most this often
 ACK_TIMEOUT_S = 1.5
 REQUEST_EVERY_S = 10.0  # rate requests are repeated at most this often
 IMU_NAMES = {v: k for k, v in IMU_MSG_IDS.items()}
@@ -129,6 +131,7 @@ class Service:
         self.scanner = FrameScanner(accept_mavlink1=True)
         self.accept_mavlink1 = cfg.accept_mavlink1
         self._decoder = dialect.new_mavlink()
+        self._imu_decoder = FrameImuDecoder(dialect.module().mavlink_map)
         self._mav_error = dialect.module().MAVError
         own_sys = cfg.own_system_id if isinstance(cfg.own_system_id, int) else 1
         sinks = [lk.write for lk in ([link] if link else []) + self.alert_links]
@@ -163,6 +166,8 @@ class Service:
         self._pending_ack: tuple[float, str] | None = None
         self._next_request = 0.0
         self._next_error_log = 0.0
+        self._status_words = ""
+        self._next_status = 0.0
 
     # --- input -------------------------------------------------------------------------------
     def handle_bytes(self, data: bytes, now: float, datagram: bool = True) -> None:
@@ -222,14 +227,15 @@ class Service:
             return None
 
     def _on_imu(self, f: Frame, now: float) -> None:
-        msg = self._decode(f)
-        if msg is None:
-            return
         try:
-            sample = decode_imu(msg)
+            sample = self._imu_decoder.decode(f.data, f.msg_id, f.mavlink1)
         except ImuDecodeError as e:
             self.counts["imu_rejected"] += 1
             self._first_bad_note("imu_rejected", str(e))
+            return
+        except (struct.error, ValueError, TypeError) as e:
+            self.counts["decode_errors"] += 1
+            self._first_bad_note("decode_errors", str(e))
             return
         if sample is None:
             return
@@ -340,6 +346,9 @@ class Service:
 
     def _choose(self, name: str) -> None:
         self._imu_id = IMU_MSG_IDS[name]
+        # from now on the scanner need not CRC-check (or return) frames of other ids
+        used = (HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE, self._imu_id)
+        self.scanner.used_ids = frozenset(used)
         v = self.tracker.vehicle
         log.info(
             "IMU source: %s from vehicle %s (seen: %s)",
@@ -413,7 +422,7 @@ class Service:
             self._pending_ack = None
             self._request_data_stream()
         self._log_bad(now)
-        self._update_state()
+        self._update_state(now)
         self.notifier.watchdog(now)
 
     def _on_stream_action(self, action: str, now: float) -> None:
@@ -483,9 +492,13 @@ class Service:
             return MAV_STATE_ACTIVE
         return MAV_STATE_STANDBY
 
-    def _update_state(self) -> None:
+    def _update_state(self, now: float) -> None:
+        """The state, and ``STATUS=`` for systemd: at once when the state or the words change,
+        at most every ``STATUS_REFRESH_S`` when only the measured rate does (it changes with
+        every tick, and each STATUS= is a datagram to systemd)."""
         v = self.tracker.vehicle
         src, rate = self.selector.source, self.stream.last_rate
+        figure = ""  # the measured rate; RATE in ``text`` stands for it
         if self.link is not None and not self.link.is_open:
             state, text = State.WAITING_LINK, f"waiting for link {self.link.url}"
         elif v is None:
@@ -496,24 +509,25 @@ class Service:
         elif self._imu_id is None or self.stream.status in (vmod.NONE, vmod.CHECKING):
             state, text = State.WAITING_IMU, f"waiting for IMU from vehicle {v.system_id}"
         elif self.stream.status == vmod.REQUESTED:
-            state = State.WAITING_IMU
-            text = (
-                f"waiting for IMU: {src} at {rate:.1f} Hz, requested {self.pipeline.rate_hz:g} Hz"
-            )
+            state, figure = State.WAITING_IMU, f"{rate:.1f}"
+            text = f"waiting for IMU: {src} at RATE Hz, requested {self.pipeline.rate_hz:g} Hz"
         elif self.stream.status == vmod.TOO_SLOW:
-            state = State.TOO_SLOW
-            text = f"stream too slow: {src} at {rate:.1f} Hz, need {self.min_rate_hz:.0f} Hz"
+            state, figure = State.TOO_SLOW, f"{rate:.1f}"
+            text = f"stream too slow: {src} at RATE Hz, need {self.min_rate_hz:.0f} Hz"
         elif self._alert_open:
             state, text = State.ALERT, f"alert: {self._alert_text}"
         else:
-            state = State.MONITORING
+            state, figure = State.MONITORING, f"{rate:.0f}"
             where = "flying" if self._flying else "on the ground"
             held = " (alerts held)" if self.cfg.alert_only_airborne and not self._flying else ""
-            text = f"monitoring {src} at {rate:.0f} Hz, vehicle {v.system_id} {where}{held}"
+            text = f"monitoring {src} at RATE Hz, vehicle {v.system_id} {where}{held}"
         if state != self.state:
             log.info("state: %s", state.value)
             self.state = state
-        self.notifier.status(text)
+        if text != self._status_words or now >= self._next_status:
+            self._status_words = text
+            self._next_status = now + STATUS_REFRESH_S
+            self.notifier.status(text.replace("RATE", figure, 1) if figure else text)
 
     # --- the live loop -----------------------------------------------------------------------
     def run(self, flags: RunFlags, clock: Callable[[], float] = time.monotonic) -> int:
@@ -530,7 +544,7 @@ class Service:
                     if lk.poll(now) and lk is self.link and not self._ready:
                         self._ready = True
                         self.scanner.reset()
-                        self._update_state()
+                        self._update_state(now)
                         self.notifier.ready(f"link {lk.url} open, models loaded")
                 self._wait_and_read(links, clock)
                 self.tick(clock())
@@ -583,9 +597,11 @@ class Service:
             lk.close()
         self.notifier.close()
         log.info(
-            "stopped: %d IMU samples, %d events, %d frames; bad input %s",
+            "stopped: %d IMU samples, %d events, %d frames (and %d of unused ids, not CRC-checked)"
+            "; bad input %s",
             self.counts["imu"],
             self.counts["events"],
             self.scanner.stats.frames,
+            self.scanner.stats.unchecked,
             {k: v for k, v in self.bad_counts().items() if v} or "none",
         )
