@@ -7,7 +7,6 @@ same bundle, windows and :class:`~fdid.decision.Decider` in batch.
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,9 +31,8 @@ class Pipeline:
     def __init__(self, bundle: Bundle, config: PipelineConfig | None = None) -> None:
         self.bundle = bundle
         self.config = config or PipelineConfig()
-        self._channels = np.asarray(bundle.channels)
-        self._mean = bundle.normaliser.mean
-        self._std = bundle.normaliser.std
+        self._channels = tuple(int(c) for c in bundle.channels)
+        self._normaliser = bundle.normaliser
         self.stats: dict[str, int] = {"samples": 0, "grid": 0, "windows": 0, "classified": 0}
         self.reset()
 
@@ -58,25 +56,34 @@ class Pipeline:
         b = self.bundle
         self.resampler = Resampler(b.rate_hz, self.config.max_gap_s)
         self.decider = Decider(b.threshold, b.classes, b.decision, b.fault_threshold)
-        self._buf: deque[np.ndarray] = deque(maxlen=b.window)
+        # the latest grid rows, each written twice (at k and k + window), so that the window
+        # ending at any row is one contiguous slice; normalised a window at a time
+        self._ring = np.zeros((2 * b.window, len(self._channels)), np.float64)
+        self._rows = 0  # grid rows since the start or the last gap
         self._generation = self.resampler.generation
         self._since_window = -1
         self._last_score: float | None = None
 
     def push(self, sample: ImuSample) -> list[Event]:
         self.stats["samples"] += 1
-        values = np.asarray(sample.values(), np.float64)[self._channels]
+        v = sample.values()
+        values = np.array([v[i] for i in self._channels], np.float64)
         grid = self.resampler.push(sample.time_usec, values)
         if self.resampler.generation != self._generation:  # a gap or reboot: refill the window
             self._generation = self.resampler.generation
-            self._buf.clear()
+            self._rows = 0
             self._since_window = -1
         events: list[Event] = []
         b = self.bundle
-        for t_usec, v in grid:
+        w = b.window
+        ring = self._ring
+        for t_usec, g in grid:
             self.stats["grid"] += 1
-            self._buf.append((v - self._mean) / self._std)
-            if len(self._buf) < b.window:
+            k = self._rows % w
+            ring[k] = g
+            ring[k + w] = g
+            self._rows += 1
+            if self._rows < w:
                 continue
             if self._since_window >= 0 and self._since_window + 1 < b.stride:
                 self._since_window += 1
@@ -87,7 +94,9 @@ class Pipeline:
 
     def _window(self, t_usec: int) -> list[Event]:
         b = self.bundle
-        x = np.asarray(self._buf, np.float32)[None]
+        start = self._rows % b.window  # the oldest row of the window
+        rows = self._ring[start : start + b.window]
+        x = self._normaliser.apply(rows)[None]
         score = float(b.scores(x)[0])
         self._last_score = score
         self.stats["windows"] += 1

@@ -1,0 +1,49 @@
+"""The daemon's pipeline, sample by sample, builds exactly the windows that the batch path
+(resample_array → channels → sliding_windows → Normaliser.apply) builds from the same samples,
+across a gap (the grid restarts) and duplicated or late samples."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdid.bundle import load_bundle
+from fdid.imu import ImuSample
+from fdid.pipeline import Pipeline
+from fdid.resample import resample_array
+from fdid.tlog import read_imu
+from fdid.windows import sliding_windows
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / "tests" / "data" / "golden" / "prop_loss_m13.tlog"
+
+
+def test_streamed_windows_equal_the_batch_windows():
+    if not (REPO / "models" / "manifest.json").is_file():
+        pytest.skip("no model bundle in models/ (make models)")
+    bundle = load_bundle(REPO / "models")
+    seen: list[np.ndarray] = []
+    scores = bundle.scores
+    bundle.scores = lambda x: (seen.append(x.copy()), scores(x))[1]  # type: ignore[method-assign]
+    series = read_imu(GOLDEN)
+    keep = np.ones(len(series.time_usec), bool)
+    keep[300:340] = False  # a 0.2 s gap: the grid restarts
+    t, v = series.time_usec[keep], series.values[keep]
+    late = [(int(t[k]), v[k]) for k in (100, 99, 500)]  # a duplicate, a late one, a duplicate
+    pipe = Pipeline(bundle)
+    for k, (tk, vk) in enumerate(zip(t.tolist(), v, strict=True)):
+        pipe.push(ImuSample(tk, tuple(vk[:3]), tuple(vk[3:6]), tuple(vk[6:]), series.source))
+        if k in (100, 500):
+            for tl, vl in late[:2] if k == 100 else late[2:]:
+                pipe.push(ImuSample(tl, tuple(vl[:3]), tuple(vl[3:6]), tuple(vl[6:]), "x"))
+    _, gv, seg = resample_array(t, v, bundle.rate_hz)
+    want = []
+    for s in np.unique(seg):
+        rows = gv[seg == s][:, bundle.channels]
+        want.extend(bundle.normaliser.apply(sliding_windows(rows, bundle.window, bundle.stride)))
+    assert len(seen) == len(want) > 100
+    for got, w in zip(seen, want, strict=True):
+        assert got.dtype == np.float32 and got.shape == (1, *w.shape)
+        assert np.array_equal(got[0], w)
