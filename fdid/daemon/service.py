@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import select
 import struct
 import time
 from collections import Counter
@@ -37,6 +36,7 @@ from fdid.daemon.outputs import (
     Outputs,
     statustext,
 )
+from fdid.daemon.poller import Poller
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
 from fdid.events import Event
 from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
@@ -167,6 +167,7 @@ class Service:
         self._next_request = 0.0
         self._next_error_log = 0.0
         self._status_words = ""
+        self._poller: Poller | None = None  # the live loop's, made by run()
         self._next_status = 0.0
 
     # --- input -------------------------------------------------------------------------------
@@ -560,17 +561,22 @@ class Service:
                 fds[fd] = lk
         timeout = max(0.0, min(TICK_S, self._next_tick - clock()))
         if fds:
+            if self._poller is None:
+                self._poller = Poller()
+            self._poller.watch({fd: lk.transport for fd, lk in fds.items()})
             try:
-                readable, _, _ = select.select(list(fds), [], [], timeout)
-            except (OSError, ValueError) as e:  # a descriptor closed under us: reopen next turn
-                log.debug("select: %s", e)
+                readable = self._poller.wait(timeout)
+            except OSError as e:  # a descriptor closed under us: reopen next turn
+                log.debug("poll: %s", e)
                 readable = []
         else:
             time.sleep(timeout)
             readable = []
         now = clock()
         for fd in readable:
-            lk = fds[fd]
+            lk = fds.get(fd)
+            if lk is None:
+                continue
             chunks = lk.read(now)
             if lk is not self.link:
                 self.counts["alert_link_bytes"] += sum(len(c) for c in chunks)
@@ -596,6 +602,8 @@ class Service:
         for lk in ([self.link] if self.link else []) + self.alert_links:
             lk.close()
         self.notifier.close()
+        if self._poller is not None:
+            self._poller.close()
         log.info(
             "stopped: %d IMU samples, %d events, %d frames (and %d of unused ids, not CRC-checked)"
             "; bad input %s",
