@@ -7,9 +7,10 @@ native frames included) and ``--record TLOG`` keeps the flight.
 
 ``replay TLOG`` feeds a recorded flight through the daemon's own ``Service.handle_bytes`` in this
 process, datagram by datagram (alert log, a UDP alert link, the daemon's log to a file), and
-reports CPU seconds per vehicle second: ``--paced`` sleeps to the tlog's wall stamps as a live
-link would (the loop woken about 100 times a second, as live), otherwise it runs flat out.
-``--cprofile FILE`` writes a cProfile of the run (pstats format).
+reports CPU seconds per vehicle second: ``--paced`` sleeps between bursts of 10 ms of the tlog's
+stamps, as the bench's vehicle sends them, otherwise it runs flat out. ``--stub-models`` plays
+the models' outputs back (what is left is the daemon's own cost), ``--stride N`` asks what a
+bundle with that stride would cost, ``--cprofile FILE`` writes a cProfile of the run (pstats).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
+BURST_S = 0.01  # the bench's vehicle computes 10 ms of flight, sends what it produced, sleeps
 
 
 def context_switches(pid: int) -> tuple[int, int]:
@@ -68,15 +70,23 @@ class _Recorded:
 
 
 def replay(
-    models: Path, tlog: Path, paced: bool, work: Path, stub_models: bool = False
+    models: Path,
+    tlog: Path,
+    paced: bool,
+    work: Path,
+    stub_models: bool = False,
+    stride: int | None = None,
 ) -> dict[str, Any]:
     """CPU seconds per vehicle second of ``Service.handle_bytes`` (and ``tick``) over ``tlog``;
     ``stub_models``: the ONNX sessions' outputs recorded in a first pass and played back, so
-    that what is left is the daemon's own cost."""
-    if stub_models:
-        from fdid.bundle import load_bundle
+    that what is left is the daemon's own cost; ``stride``: what if the bundle's stride were
+    this (the decisions are not the bundle's then, the cost is)."""
+    from fdid.bundle import load_bundle
 
-        bundle = load_bundle(models, threads=1)
+    bundle = load_bundle(models, threads=1)
+    if stride is not None:
+        bundle.stride = stride
+    if stub_models:
         bundle.detector = _Recorded(bundle.detector)
         bundle.classifier = _Recorded(bundle.classifier)
         _replay(bundle, tlog, False, work)
@@ -84,9 +94,10 @@ def replay(
         out = _replay(bundle, tlog, paced, work)
         out["mode"] += ", models' outputs played back"
         return out
-    from fdid.bundle import load_bundle
-
-    return _replay(load_bundle(models, threads=1), tlog, paced, work)
+    out = _replay(bundle, tlog, paced, work)
+    if stride is not None:
+        out["mode"] += f", what if the stride were {stride}"
+    return out
 
 
 def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
@@ -110,11 +121,11 @@ def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
     alert_log = AlertLog(work / "replay-alerts.jsonl")
     svc = Service(config_mod.load(None), pipe, None, [link], alert_log)
     data = tlog.read_bytes()
-    # the datagrams grouped by their wall stamp (the vehicle sends a burst every 10 ms)
+    # the datagrams in bursts of BURST_S by their stamps, as the bench's vehicle sends them
     bursts: list[tuple[float, list[bytes]]] = []
     for _msgid, start, end in scan_frames(data):
         stamp = int.from_bytes(data[start - 8 : start], "big") / 1e6
-        if bursts and abs(stamp - bursts[-1][0]) < 1e-3:
+        if bursts and stamp - bursts[-1][0] < BURST_S - 1e-4:
             bursts[-1][1].append(data[start:end])
         else:
             bursts.append((stamp, [data[start:end]]))
@@ -214,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paced", action="store_true", help="replay: at the tlog's own pace")
     p.add_argument("--stub-models", action="store_true",
                    help="replay: the models' outputs recorded first, then played back")  # fmt: skip
+    p.add_argument("--stride", type=int, help="replay: what if the bundle's stride were N")
     p.add_argument("--cprofile", type=Path, metavar="FILE", help="replay: cProfile stats here")
     args = p.parse_args(argv)
     from firmware_sim.demo import default_models
@@ -226,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.tlog is None:
             p.error("replay needs a TLOG")
         with tempfile.TemporaryDirectory(prefix="fdid-cpu-") as tmp:
-            run = (models, args.tlog, args.paced, Path(tmp), args.stub_models)
+            run = (models, args.tlog, args.paced, Path(tmp), args.stub_models, args.stride)
             if args.cprofile:
                 import cProfile
 
