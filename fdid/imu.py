@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 from fdid.units import mg_to_accel, mgauss_to_mag, mrads_to_gyro
@@ -101,32 +103,30 @@ class FrameImuDecoder:
     :func:`decode_imu`'s, so the samples are the same (``tests/test_imu_decode.py`` checks)."""
 
     def __init__(self, mavlink_map: dict[int, Any]) -> None:
-        # message id → (name, payload struct, wire index of the time field and of the nine)
-        self._layout: dict[int, tuple[str, struct.Struct, tuple[int, ...]]] = {}
+        # message id → (name, payload struct, picks the time field and the nine from the wire)
+        self._layout: dict[int, tuple[str, struct.Struct, Callable[[tuple], tuple]]] = {}
         for name, mid in IMU_MSG_IDS.items():
             cls = mavlink_map[mid]
             wire = list(cls.ordered_fieldnames)
             time_field = "time_boot_ms" if name.startswith("SCALED_IMU") else "time_usec"
-            idx = tuple(wire.index(f) for f in (time_field, *_NINE))
-            self._layout[mid] = (name, cls.unpacker, idx)
+            pick = itemgetter(*(wire.index(f) for f in (time_field, *_NINE)))
+            self._layout[mid] = (name, cls.unpacker, pick)
 
     def decode(self, frame: bytes, msg_id: int, mavlink1: bool) -> ImuSample | None:
         """One whole frame (header, payload, CRC, any signature) of message ``msg_id``."""
         layout = self._layout.get(msg_id)
         if layout is None:
             return None
-        kind, st, idx = layout
+        kind, st, pick = layout
         head = 6 if mavlink1 else 10
         payload = frame[head : head + frame[1]]
         size = st.size
         if len(payload) != size:  # MAVLink 2 drops trailing zeros; extensions we do not know
             payload = (payload + bytes(size))[:size]
-        v = st.unpack(payload)
-        t = v[idx[0]]
+        t, *nine = pick(st.unpack(payload))
         if kind.startswith("SCALED_IMU"):
             t = int(t) * 1000
-        sysid = frame[3] if mavlink1 else frame[5]
-        return _sample(kind, t, *(v[i] for i in idx[1:]), sysid)
+        return _sample(kind, t, *nine, frame[3] if mavlink1 else frame[5])
 
 
 def _check(kind: str, values: tuple[float, float, float], limit: float, what: str) -> None:

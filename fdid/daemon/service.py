@@ -559,7 +559,10 @@ class Service:
             fd = lk.fileno()
             if fd is not None:
                 fds[fd] = lk
-        timeout = max(0.0, min(TICK_S, self._next_tick - clock()))
+        # TICK_S, not up to the next tick: while data flows the timers run on its wake-ups
+        # (late by a gap between datagrams at most), and a timer wake-up between two bursts of
+        # IMU costs a context switch
+        timeout = TICK_S
         if fds:
             if self._poller is None:
                 self._poller = Poller()
