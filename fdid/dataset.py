@@ -55,6 +55,19 @@ class FlightData:
         return None if s is None else int(self.label["boot_time_usec"] + s * 1e6)
 
     @property
+    def ground_contact_usec(self) -> int | None:
+        """A normal flight's first ground contact outside a landing (a crash), if it had one."""
+        s = (self.label.get("stats") or {}).get("ground_contact_s")
+        return None if s is None else int(self.label["boot_time_usec"] + s * 1e6)
+
+    @property
+    def normal_end_usec(self) -> int | None:
+        """Where normal flight ends: the fault's onset, or a crash into the ground (an alert
+        then is no false alarm, and the windows are no example of normal flight); None if never."""
+        ends = [u for u in (self.onset_usec, self.ground_contact_usec) if u is not None]
+        return min(ends) if ends else None
+
+    @property
     def thrust_factor(self) -> float:
         return float(self.label["fault"].get("thrust_factor", 1.0))
 
@@ -63,14 +76,11 @@ class FlightData:
         return float((self.time_usec[-1] - self.time_usec[0]) / 1e6) if len(self.time_usec) else 0.0
 
     def normal_duration_s(self) -> float:
-        """Seconds of normal flight (before any onset), after the warm-up."""
+        """Seconds of normal flight (before any onset or crash), after the warm-up."""
         if len(self.time_usec) == 0:
             return 0.0
-        end = (
-            self.time_usec[-1]
-            if self.onset_usec is None
-            else min(self.onset_usec, self.time_usec[-1])
-        )
+        stop = self.normal_end_usec
+        end = self.time_usec[-1] if stop is None else min(stop, self.time_usec[-1])
         return max(0.0, (end - self.time_usec[0]) / 1e6 - WARMUP_S)
 
     def windows(

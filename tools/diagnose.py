@@ -23,7 +23,8 @@ def _row(o, flight) -> dict:
     env = lab.get("environment", {})
     boot = int(lab.get("boot_time_usec", 0))
     fas = [e for e in o.events if e.event in ("anomaly", "fault")]
-    fas = [e for e in fas if o.onset_usec is None or e.time_usec < o.onset_usec]
+    end = flight.normal_end_usec
+    fas = [e for e in fas if end is None or e.time_usec < end]
     fa_desc = ";".join(
         f"{(e.time_usec - boot) / 1e6:.2f}s:{e.event}:{e.kind}:{'+'.join(map(str, e.motors))}"
         f":sc{e.score:.1f}"

@@ -36,8 +36,8 @@ def _detection_windows(
         if cls.kind == "partial" and f.thrust_factor > 0.5:
             continue
         x, t = f.windows(bundle.window, bundle.stride, bundle.channels)
-        on = f.onset_usec
-        neg.append(x if on is None else x[t < on])
+        on, end = f.onset_usec, f.normal_end_usec
+        neg.append(x if end is None else x[t < end])
         if on is not None:
             hi = on + ROC_TO_S * 1e6
             if f.impact_usec is not None:

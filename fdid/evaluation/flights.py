@@ -73,12 +73,10 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
     events: list[Event] = []
     for i in range(len(scores)):
         events += decider.step(int(t[i]), float(scores[i]), lambda i=i: logp[i])
-    onset = flight.onset_usec
+    onset, normal_end = flight.onset_usec, flight.normal_end_usec
     label = np.full(len(t), -1, np.int8)
-    if onset is None:
-        label[:] = 0
-    else:
-        label[t < onset] = 0
+    label[t < (normal_end if normal_end is not None else np.inf)] = 0
+    if onset is not None:
         hi = onset + ROC_TO_S * 1e6
         if flight.impact_usec is not None:
             hi = min(hi, flight.impact_usec)
@@ -98,7 +96,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         label,
     )
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
-    out.false_alarms = sum(1 for e in alerts if onset is None or e.time_usec < onset)
+    out.false_alarms = sum(1 for e in alerts if normal_end is None or e.time_usec < normal_end)
     if onset is not None:
         after = [e for e in alerts if e.time_usec >= onset]
         if after:

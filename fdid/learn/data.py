@@ -18,13 +18,14 @@ CLASSIFY_FROM_S = 0.02  # windows ending this soon after onset hold almost no fa
 def normal_windows(
     flights: list[FlightData], cfg: DataConfig, stride: int
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Normal windows (before any onset): all of them (N, W, C) and per flight."""
+    """Normal windows (before any onset or crash): all of them (N, W, C) and per flight."""
     ch = channel_indices(cfg.channels)
     per_flight = []
     for f in flights:
         x, t = f.windows(cfg.window, stride, ch)
-        if f.onset_usec is not None:
-            x = x[t < f.onset_usec]
+        end = f.normal_end_usec
+        if end is not None:
+            x = x[t < end]
         per_flight.append(x)
     c = len(ch)
     allw = np.concatenate(per_flight) if per_flight else np.zeros((0, cfg.window, c))
