@@ -38,7 +38,7 @@ class HardNegativeConfig:
     join its training set (``repeats`` times) as "no fault", and it trains on for ``epochs``.
     The false-alarm rate is set by these rare windows, which random sampling almost never draws."""
 
-    count: int = 0  # 0: off (see docs/learning_experiments.md)
+    count: int = 1000  # 0: off (see docs/learning_experiments.md)
     repeats: int = 3
     stride: int = 2  # stride of the normal windows searched
     epochs: int = 3
