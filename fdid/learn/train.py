@@ -23,6 +23,7 @@ from fdid.scoring import Mahalanobis, debounced, select_threshold
 from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
+NONE = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")  # "no fault" index
 
 
 def seed_everything(seed: int, threads: int) -> None:
@@ -151,13 +152,12 @@ def _hard_negatives(
 ) -> np.ndarray:
     """(K, W, C) raw training normal windows with the highest fault evidence."""
     hn = cfg.hard_negatives
-    none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
     best_x: list[np.ndarray] = []
     best_e: list[np.ndarray] = []
-    for x in normal_windows(flights, cfg.data, hn.stride)[1]:  # per flight: bounded memory
+    for x in normal_windows(flights, cfg.data, hn.stride)[1]:  # scored flight by flight
         if not len(x):
             continue
-        e = fault_evidence_batch(_log_probs(net, norm.apply(x)), none)
+        e = fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE)
         top = np.argsort(e)[::-1][: hn.count]
         best_x.append(x[top])
         best_e.append(e[top])
@@ -284,10 +284,9 @@ def train(
         )
     fault_choice = None
     if d.classifier_trigger:
-        none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
         deb_c = [
             debounced(
-                fault_evidence_batch(_log_probs(net, norm.apply(x)), none),
+                fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE),
                 d.fault_debounce_n,
                 d.fault_debounce_m,
             )
