@@ -68,8 +68,12 @@ class Bundle:
         return np.exp(self.log_probabilities(windows))
 
 
-def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
-    """Read and verify a bundle folder; raises :class:`BundleError` saying what is wrong."""
+def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) -> Bundle:
+    """Read and verify a bundle folder; raises :class:`BundleError` saying what is wrong.
+
+    ``batch`` fixes the models' batch dimension (the daemon's 1: one window at a time), so that
+    ONNX Runtime folds the shape arithmetic away; the sessions then take only that batch size.
+    """
     d = Path(path)
     mpath = d / MANIFEST
     if not mpath.is_file():
@@ -96,6 +100,8 @@ def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
         inv_cov = np.asarray(det["mahalanobis_inv_cov"], np.float64)
         known = {f.name for f in fields(DecisionConfig)}
         decision = DecisionConfig(**{k: v for k, v in m["decision"].items() if k in known})
+        if not isinstance(decision.detector_every, int) or decision.detector_every < 1:
+            raise BundleError(f"{mpath}: decision.detector_every must be a whole number ≥ 1")
         classes = tuple(parse_class(c) for c in m["classifier"]["classes"])
         threshold = float(det["threshold"])
         ft = m["classifier"].get("fault_threshold")
@@ -109,8 +115,8 @@ def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
         raise BundleError(f"{mpath}: normalisation has the wrong number of channels")
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
-    detector = _session(d / m["detector"]["file"], threads)
-    classifier = _session(d / m["classifier"]["file"], threads)
+    detector = _session(d / m["detector"]["file"], threads, batch)
+    classifier = _session(d / m["classifier"]["file"], threads, batch)
     probe = np.zeros((1, window, c), np.float32)
     try:
         e = detector.run(None, {"x": probe})[0]
@@ -141,7 +147,7 @@ def load_bundle(path: str | Path, threads: int = 1) -> Bundle:
     )
 
 
-def _session(path: Path, threads: int) -> Any:
+def _session(path: Path, threads: int, batch: int | None = None) -> Any:
     import onnxruntime as ort
 
     so = ort.SessionOptions()
@@ -153,6 +159,8 @@ def _session(path: Path, threads: int) -> Any:
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     so.add_session_config_entry("session.inter_op.allow_spinning", "0")
     so.log_severity_level = 3
+    if batch is not None:
+        so.add_free_dimension_override_by_name("batch", batch)
     try:
         return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
     except Exception as e:

@@ -32,8 +32,9 @@ class DecisionConfig:
     classifier_trigger: bool = True  # the classifier's fault evidence may trigger as well
     fault_debounce_n: int = 3  # ... when n of the last m windows have evidence above its
     fault_debounce_m: int = 3  # threshold (stricter than the autoencoder's 2 of 3)
-    debounce_n: int = 2
+    debounce_n: int = 2  # the autoencoder fires when n of its last m scores are above
     debounce_m: int = 3
+    detector_every: int = 1  # the autoencoder scores every k-th window (its m scores span k·m)
     min_confidence: float = 0.7  # classifier probability needed to name a fault
     veto_confidence: float = 0.9  # "no fault" this sure holds back an alert ...
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
@@ -62,6 +63,9 @@ class Decider:
         self._none = next((i for i, c in enumerate(classes) if c.kind == "none"), None)
         if self.fault_threshold is not None and self._none is None:
             raise ValueError("a classifier trigger needs a 'none' class")
+        if cfg.detector_every < 1:
+            raise ValueError("detector_every must be at least 1")
+        self._score = 0.0  # the latest autoencoder score, reported in events
         self.reset()
 
     def reset(self) -> None:
@@ -76,13 +80,18 @@ class Decider:
         self._named: FaultClass | None = None
         self._alerted = False
 
-    def step(self, time_usec: int, score: float, classify: Callable[[], np.ndarray]) -> list[Event]:
-        """One window: its end time (vehicle µs), its anomaly score, and a function giving the
-        classifier's log-probabilities for it (called every window when the classifier is a
-        trigger too, otherwise only from a trigger on)."""
+    def step(
+        self, time_usec: int, score: float | None, classify: Callable[[], np.ndarray]
+    ) -> list[Event]:
+        """One window: its end time (vehicle µs), its anomaly score (None on the windows the
+        autoencoder skips, see ``detector_every``: its debounce then stands as it was), and a
+        function giving the classifier's log-probabilities for it (called every window when the
+        classifier is a trigger too, otherwise only from a trigger on)."""
         cfg = self.cfg
-        above = bool(score > self.threshold)
-        self._recent.append((above, time_usec))
+        if score is not None:
+            self._score = float(score)
+            self._recent.append((bool(score > self.threshold), time_usec))
+        score = self._score
         fired_ae = sum(a for a, _ in self._recent) >= cfg.debounce_n
         logp = None
         fired_cls = False

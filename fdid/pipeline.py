@@ -33,7 +33,13 @@ class Pipeline:
         self.config = config or PipelineConfig()
         self._channels = tuple(int(c) for c in bundle.channels)
         self._normaliser = bundle.normaliser
-        self.stats: dict[str, int] = {"samples": 0, "grid": 0, "windows": 0, "classified": 0}
+        self.stats: dict[str, int] = {
+            "samples": 0,
+            "grid": 0,
+            "windows": 0,
+            "scored": 0,
+            "classified": 0,
+        }
         self.reset()
 
     @property
@@ -62,6 +68,7 @@ class Pipeline:
         self._rows = 0  # grid rows since the start or the last gap
         self._generation = self.resampler.generation
         self._since_window = -1
+        self._windows = 0  # windows since the start or the last gap: the detector's phase
         self._last_score: float | None = None
 
     def push(self, sample: ImuSample) -> list[Event]:
@@ -73,6 +80,7 @@ class Pipeline:
             self._generation = self.resampler.generation
             self._rows = 0
             self._since_window = -1
+            self._windows = 0
         events: list[Event] = []
         b = self.bundle
         w = b.window
@@ -97,8 +105,12 @@ class Pipeline:
         start = self._rows % b.window  # the oldest row of the window
         rows = self._ring[start : start + b.window]
         x = self._normaliser.apply(rows)[None]
-        score = float(b.scores(x)[0])
-        self._last_score = score
+        score: float | None = None
+        if self._windows % b.decision.detector_every == 0:
+            score = float(b.scores(x)[0])
+            self._last_score = score
+            self.stats["scored"] += 1
+        self._windows += 1
         self.stats["windows"] += 1
 
         memo: list[np.ndarray] = []

@@ -211,3 +211,28 @@ def test_fault_evidence_for_one_window_equals_the_batch_form_and_the_definition(
     want = np.log(1.0 - probs[1:, 0]) - np.log(probs[1:, 0])
     np.testing.assert_allclose(batch[1:], want, rtol=1e-9)
     assert batch[0] > 30.0  # log(1/1e-15) ≈ 34.5, far beyond a clipped probability's 20.7
+
+
+def test_skipped_autoencoder_windows_leave_its_debounce_as_it_was():
+    # detector_every=2: the autoencoder scores the even windows only (None on the odd ones);
+    # its 2 of 3 then counts scored windows, so above at 40 and 44 (scored 20 and 22 of them)
+    # fires at 44, and the event reports the latest score, not a skipped window's
+    cfg = DecisionConfig(**{**CFG.__dict__, "detector_every": 2})
+    clf = Classifier(lambda i: _probs("M2"))
+    dec = Decider(THR, DEFAULT_CLASSES, cfg)
+    scores = _scores(100, [40, 44])
+    events = []
+    for i, s in enumerate(scores):
+        for e in dec.step(T0 + i * STEP, float(s) if i % 2 == 0 else None, clf.at(i)):
+            events.append((i, e))
+    assert [(i, e.event) for i, e in events][:1] == [(44, "fault")]
+    assert events[0][1].score == 8.0
+    assert events[0][1].onset_time_usec == T0 + 40 * STEP
+    # every window scored, the same two windows would be 4 apart: 1 of 3, no alert
+    _, plain = _run(scores, Classifier(lambda i: _probs("M2")))
+    assert plain == []
+
+
+def test_detector_every_must_be_positive():
+    with pytest.raises(ValueError, match="detector_every"):
+        Decider(THR, DEFAULT_CLASSES, DecisionConfig(detector_every=0))

@@ -67,8 +67,22 @@ def test_corrupt_bundle_is_refused(tiny_bundle: Path, tmp_path: Path) -> None:
     (bad / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(BundleError, match="windows"):
         load_bundle(bad)
+    m["input"]["window"] = json.loads((tiny_bundle / "manifest.json").read_text())["input"][
+        "window"
+    ]
+    m["decision"]["detector_every"] = 0
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="detector_every"):
+        load_bundle(bad)
     with pytest.raises(BundleError, match="no model bundle"):
         load_bundle(tmp_path / "nowhere")
+    # the daemon's sessions take one window at a time (a fixed batch of 1), eval's any batch
+    b1, bn = load_bundle(tiny_bundle, batch=1), load_bundle(tiny_bundle)
+    x = np.zeros((3, b1.window, len(b1.channels)), np.float32)
+    np.testing.assert_allclose(b1.scores(x[:1]), bn.scores(x[:1]), rtol=1e-6)
+    assert bn.scores(x).shape == (3,)
+    with pytest.raises(Exception, match=r"(?i)dimension|shape"):
+        b1.scores(x)
 
 
 def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_campaign: Path):
@@ -94,8 +108,16 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     pipe.decider.step = spy
     for t, v in zip(series.time_usec, series.values, strict=True):
         pipe.push(ImuSample(int(t), tuple(v[:3]), tuple(v[3:6]), tuple(v[6:]), series.source))
-    common = [t for t in batch.end_usec.tolist() if t in streamed]
-    assert len(common) >= 0.95 * len(batch.end_usec)
+    windows = [t for t in batch.end_usec.tolist() if t in streamed]
+    assert len(windows) >= 0.95 * len(batch.end_usec)
+    # the tiny recipe's autoencoder scores every other window: the decider gets None between
+    every = b.decision.detector_every
+    assert every == 2
+    scored = [t for t in sorted(streamed) if streamed[t] is not None]
+    assert 0.45 < len(scored) / len(streamed) < 0.55
+    assert all(streamed[t] is None for t in sorted(streamed)[1::every])
+    assert pipe.stats["scored"] == len(scored) and pipe.stats["windows"] == len(streamed)
+    common = [t for t in windows if streamed[t] is not None]
     got = np.array([streamed[t] for t in common])
     want = batch.scores[np.isin(batch.end_usec, common)]
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3)

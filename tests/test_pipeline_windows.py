@@ -24,9 +24,12 @@ def test_streamed_windows_equal_the_batch_windows():
     if not (REPO / "models" / "manifest.json").is_file():
         pytest.skip("no model bundle in models/ (make models)")
     bundle = load_bundle(REPO / "models")
-    seen: list[np.ndarray] = []
-    scores = bundle.scores
-    bundle.scores = lambda x: (seen.append(x.copy()), scores(x))[1]  # type: ignore[method-assign]
+    seen: list[np.ndarray] = []  # the classifier's windows: all of them
+    scored: list[np.ndarray] = []  # the autoencoder's: every detector_every-th of a segment
+    scores, log_probs = bundle.scores, bundle.log_probabilities
+    bundle.scores = lambda x: (scored.append(x.copy()), scores(x))[1]  # type: ignore[method-assign]
+    bundle.log_probabilities = lambda x: (seen.append(x.copy()), log_probs(x))[1]  # type: ignore[method-assign]
+    assert bundle.decision.classifier_trigger  # so the classifier sees every window
     series = read_imu(GOLDEN)
     keep = np.ones(len(series.time_usec), bool)
     keep[300:340] = False  # a 0.2 s gap: the grid restarts
@@ -39,11 +42,14 @@ def test_streamed_windows_equal_the_batch_windows():
             for tl, vl in late[:2] if k == 100 else late[2:]:
                 pipe.push(ImuSample(tl, tuple(vl[:3]), tuple(vl[3:6]), tuple(vl[6:]), "x"))
     _, gv, seg = resample_array(t, v, bundle.rate_hz)
-    want = []
+    want, want_scored = [], []
     for s in np.unique(seg):
         rows = gv[seg == s][:, bundle.channels]
-        want.extend(bundle.normaliser.apply(sliding_windows(rows, bundle.window, bundle.stride)))
+        w = bundle.normaliser.apply(sliding_windows(rows, bundle.window, bundle.stride))
+        want.extend(w)
+        want_scored.extend(w[:: bundle.decision.detector_every])
     assert len(seen) == len(want) > 100
-    for got, w in zip(seen, want, strict=True):
+    assert len(scored) == len(want_scored)
+    for got, w in zip(seen + scored, want + want_scored, strict=True):
         assert got.dtype == np.float32 and got.shape == (1, *w.shape)
         assert np.array_equal(got[0], w)

@@ -83,7 +83,7 @@ def replay(
     this (the decisions are not the bundle's then, the cost is)."""
     from fdid.bundle import load_bundle
 
-    bundle = load_bundle(models, threads=1)
+    bundle = load_bundle(models, threads=1, batch=1)
     if stride is not None:
         bundle.stride = stride
     if stub_models:

@@ -246,7 +246,7 @@ def processing_latency(
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root.handlers[:] = [handler]
     root.setLevel(logging.INFO)
-    bundle = load_bundle(models, threads=1)
+    bundle = load_bundle(models, threads=1, batch=1)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)

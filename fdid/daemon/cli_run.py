@@ -91,7 +91,7 @@ def load_pipeline(cfg: DaemonConfig) -> Any:
     from fdid.bundle import load_bundle
     from fdid.pipeline import Pipeline
 
-    bundle = load_bundle(models_dir(cfg), threads=cfg.ort_threads)
+    bundle = load_bundle(models_dir(cfg), threads=cfg.ort_threads, batch=1)  # a window at a time
     return Pipeline(bundle)
 
 

@@ -70,9 +70,11 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
     )
     detection = detection_score(bundle, scores, logp)
     decider = Decider(bundle.threshold, bundle.classes, bundle.decision, bundle.fault_threshold)
+    every = bundle.decision.detector_every  # the daemon's autoencoder skips the others
     events: list[Event] = []
     for i in range(len(scores)):
-        events += decider.step(int(t[i]), float(scores[i]), lambda i=i: logp[i])
+        s = float(scores[i]) if i % every == 0 else None
+        events += decider.step(int(t[i]), s, lambda i=i: logp[i])
     onset, normal_end = flight.onset_usec, flight.normal_end_usec
     label = np.full(len(t), -1, np.int8)
     label[t < (normal_end if normal_end is not None else np.inf)] = 0

@@ -134,6 +134,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError("data.rate_hz must be in (0, 1000]")
     if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:
         raise ConfigError("decision: need 1 ≤ debounce_n ≤ debounce_m")
+    if cfg.decision.detector_every < 1:
+        raise ConfigError("decision.detector_every must be ≥ 1")
     if not 0 < cfg.autoenc.tail <= cfg.data.window:
         raise ConfigError("autoenc.tail must be in 1..window")
     return dataclasses.replace(

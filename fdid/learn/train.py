@@ -19,7 +19,7 @@ from fdid.decision import fault_evidence_batch
 from fdid.learn.config import OptimConfig, TrainConfig
 from fdid.learn.data import classifier_windows, normal_windows
 from fdid.learn.models import AutoEnc, Dclnn
-from fdid.scoring import Mahalanobis, debounced, select_threshold
+from fdid.scoring import Mahalanobis, ThresholdChoice, debounced, select_threshold
 from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
@@ -182,6 +182,29 @@ class TrainResult:
     parity_windows: np.ndarray  # (100, W, C) normalised validation windows for export checks
 
 
+def autoenc_threshold(
+    ae: AutoEnc,
+    maha: Mahalanobis,
+    norm: Normaliser,
+    per_flight: list[np.ndarray],
+    hours: float,
+    cfg: TrainConfig,
+) -> ThresholdChoice:
+    """The autoencoder's threshold on validation normal flights, each (N, window, C) at the
+    daemon's stride, scored as the daemon scores them: every ``detector_every``-th window from
+    the first, debounced n of m."""
+    d = cfg.decision
+    deb = [
+        debounced(
+            maha.score(_errors(ae, norm.apply(x[:: d.detector_every]))), d.debounce_n, d.debounce_m
+        )
+        for x in per_flight
+        if len(x)
+    ]
+    budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
+    return select_threshold(deb, hours, budget, rule=d.threshold_rule)
+
+
 def train(
     flights: list[FlightData], cfg: TrainConfig, val_only: list[FlightData] | None = None
 ) -> TrainResult:
@@ -214,14 +237,9 @@ def train(
     # --- threshold on validation normal flights, at the daemon's stride ----------------------
     _, per_flight = normal_windows(val_f, dc, dc.stride)
     d = cfg.decision
-    deb = [
-        debounced(maha.score(_errors(ae, norm.apply(x))), d.debounce_n, d.debounce_m)
-        for x in per_flight
-        if len(x)
-    ]
     hours = sum(f.normal_duration_s() for f in val_f) / 3600.0
     budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
-    choice = select_threshold(deb, hours, budget, rule=d.threshold_rule)
+    choice = autoenc_threshold(ae, maha, norm, per_flight, hours, cfg)
     log.info(
         "threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
         choice.threshold,
