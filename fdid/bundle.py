@@ -99,7 +99,9 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         mean = np.asarray(det["mahalanobis_mean"], np.float64)
         inv_cov = np.asarray(det["mahalanobis_inv_cov"], np.float64)
         known = {f.name for f in fields(DecisionConfig)}
-        decision = DecisionConfig(**{k: v for k, v in m["decision"].items() if k in known})
+        given = {k: v for k, v in m["decision"].items() if k in known}
+        given.setdefault("detector_every", 1)  # bundles from before it scored every window
+        decision = DecisionConfig(**given)
         if not isinstance(decision.detector_every, int) or decision.detector_every < 1:
             raise BundleError(f"{mpath}: decision.detector_every must be a whole number ≥ 1")
         classes = tuple(parse_class(c) for c in m["classifier"]["classes"])

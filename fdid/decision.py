@@ -34,7 +34,10 @@ class DecisionConfig:
     fault_debounce_m: int = 3  # threshold (stricter than the autoencoder's 2 of 3)
     debounce_n: int = 2  # the autoencoder fires when n of its last m scores are above
     debounce_m: int = 3
-    detector_every: int = 1  # the autoencoder scores every k-th window (its m scores span k·m)
+    # the autoencoder scores every k-th window (its m scores then span k·m windows): it reacts
+    # to a propeller loss only after about 0.7 s, and the classifier, which sees every window,
+    # triggers within tens of milliseconds; every 4th saves a quarter of the daemon's CPU
+    detector_every: int = 4
     min_confidence: float = 0.7  # classifier probability needed to name a fault
     veto_confidence: float = 0.9  # "no fault" this sure holds back an alert ...
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
