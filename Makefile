@@ -42,8 +42,10 @@ models: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
 	$(BIN)/firmware-sim campaign --flights 150 --seed 1001 --duration 120 --kinds none \
 		--out $(CAMPAIGNS)/val-normal
+	$(BIN)/firmware-sim campaign --flights 450 --seed 1004 --duration 120 --kinds none \
+		--out $(CAMPAIGNS)/val-normal-b
 	$(BIN)/fdid train --data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
-		--out data/checkpoints/default
+		--threshold-data $(CAMPAIGNS)/val-normal-b --out data/checkpoints/default
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from fdid.classes import FaultClass, parse_class
-from fdid.decision import DecisionConfig
+from fdid.decision import Decider, DecisionConfig
 from fdid.errors import BundleError
 from fdid.scoring import Mahalanobis
 from fdid.windows import Normaliser, channel_indices
@@ -50,6 +50,13 @@ class Bundle:
     detector: Any  # onnxruntime.InferenceSession
     classifier: Any
     fault_threshold: float | None = None  # classifier trigger (fault evidence), if any
+    slow_threshold: float | None = None  # its slow trigger (lower, debounced longer), if any
+
+    def decider(self) -> Decider:
+        """A fresh decision state machine with this bundle's thresholds and settings."""
+        return Decider(
+            self.threshold, self.classes, self.decision, self.fault_threshold, self.slow_threshold
+        )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised float32 windows → (B, D) error vectors."""
@@ -108,6 +115,8 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         threshold = float(det["threshold"])
         ft = m["classifier"].get("fault_threshold")
         fault_threshold = None if ft is None else float(ft)
+        st = m["classifier"].get("slow_threshold")
+        slow_threshold = None if st is None else float(st)
     except BundleError:
         raise
     except (KeyError, TypeError, ValueError) as e:
@@ -131,7 +140,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         raise BundleError(
             f"{d}: classifier gives {p.shape[1:]} classes, manifest lists {len(classes)}"
         )
-    return Bundle(
+    bundle = Bundle(
         d,
         m,
         rate,
@@ -146,7 +155,13 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         detector,
         classifier,
         fault_threshold,
+        slow_threshold,
     )
+    try:
+        bundle.decider()
+    except ValueError as e:
+        raise BundleError(f"{mpath}: decision settings: {e}") from None
+    return bundle
 
 
 def _session(path: Path, threads: int, batch: int | None = None) -> Any:

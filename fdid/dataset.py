@@ -40,6 +40,7 @@ class FlightData:
     time_usec: np.ndarray
     values: np.ndarray
     segment: np.ndarray
+    tlog: Path | None = None  # the recording it was decoded from
 
     @property
     def fault_class(self) -> FaultClass:
@@ -75,13 +76,17 @@ class FlightData:
     def duration_s(self) -> float:
         return float((self.time_usec[-1] - self.time_usec[0]) / 1e6) if len(self.time_usec) else 0.0
 
-    def normal_duration_s(self) -> float:
-        """Seconds of normal flight (before any onset or crash), after the warm-up."""
+    def normal_duration_s(self, spans: list[tuple[int, int | None]] | None = None) -> float:
+        """Seconds of normal flight (before any onset or crash), after the warm-up; with
+        ``spans`` (vehicle µs, end None: open), only the seconds inside them."""
         if len(self.time_usec) == 0:
             return 0.0
         stop = self.normal_end_usec
-        end = self.time_usec[-1] if stop is None else min(stop, self.time_usec[-1])
-        return max(0.0, (end - self.time_usec[0]) / 1e6 - WARMUP_S)
+        end = int(self.time_usec[-1] if stop is None else min(stop, self.time_usec[-1]))
+        lo = int(self.time_usec[0] + WARMUP_S * 1e6)
+        if spans is None:
+            return max(0.0, (end - lo) / 1e6)
+        return sum(max(0, min(end if b is None else b, end) - max(a, lo)) for a, b in spans) / 1e6
 
     def windows(
         self, window: int, stride: int, channels: list[int]
@@ -171,7 +176,7 @@ def load_campaign(
         except (OSError, json.JSONDecodeError) as e:
             raise DataError(f"{label_path}: unreadable label ({e})") from None
         flights.append(
-            FlightData(tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"])
+            FlightData(tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"], tlog)
         )
     return flights
 

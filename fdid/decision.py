@@ -1,10 +1,13 @@
 """From window scores to events: the debounced thresholds, the classifier's verdict and the
 one-alert-per-event logic, as a small state machine over vehicle time.
 
-Two detectors can trigger, each debounced N of M with its own threshold chosen for half the
-false-alarm budget: the unsupervised AutoEnc's Mahalanobis score (any anomaly), and, when the
-bundle has one, the classifier's fault evidence ``log P(fault) - log P(no fault)`` (the known
-faults, which it sees within tens of milliseconds while the reconstruction error is still small).
+Up to three triggers, each debounced N of M with its own threshold chosen for an equal share of
+the false-alarm budget: the unsupervised AutoEnc's Mahalanobis score (any anomaly), and, when the
+bundle has them, the classifier's fault evidence ``log P(fault) - log P(no fault)`` (the known
+faults, which it sees within tens of milliseconds while the reconstruction error is still small)
+twice: high for a few windows (the fast trigger), or moderate for longer (the slow trigger:
+single motors and diagonal pairs, whose evidence plateaus about as high as hard manoeuvres reach
+for a moment, but does not fall back).
 
 The daemon, ``fdid replay`` and ``fdid eval`` all drive this same :class:`Decider`; they differ only
 in where scores and class probabilities come from (live ONNX calls or precomputed batches).
@@ -30,8 +33,12 @@ class DecisionConfig:
     target_false_alarms_per_hour: float = 0.05  # shared equally by the two detectors
     threshold_rule: str = "empirical"  # or "stricter": also an exponential tail extrapolation
     classifier_trigger: bool = True  # the classifier's fault evidence may trigger as well
-    fault_debounce_n: int = 3  # ... when n of the last m windows have evidence above its
-    fault_debounce_m: int = 3  # threshold (stricter than the autoencoder's 2 of 3)
+    fault_debounce_n: int = 2  # ... when n of the last m windows have evidence above its
+    fault_debounce_m: int = 3  # threshold
+    # ... or, a third trigger, when n of the last m windows have evidence above a lower threshold
+    # of its own: losses whose evidence stays moderate but persists (0: no such trigger)
+    slow_debounce_n: int = 6
+    slow_debounce_m: int = 8
     debounce_n: int = 2  # the autoencoder fires when n of its last m scores are above
     debounce_m: int = 3
     # the autoencoder scores every k-th window (its m scores then span k·m windows): it reacts
@@ -58,14 +65,20 @@ class Decider:
         classes: tuple[FaultClass, ...],
         cfg: DecisionConfig,
         fault_threshold: float | None = None,
+        slow_threshold: float | None = None,
     ) -> None:
         self.threshold = float(threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
+        self.slow_threshold = None if slow_threshold is None else float(slow_threshold)
         self.classes = classes
         self.cfg = cfg
         self._none = next((i for i, c in enumerate(classes) if c.kind == "none"), None)
         if self.fault_threshold is not None and self._none is None:
             raise ValueError("a classifier trigger needs a 'none' class")
+        if self.slow_threshold is not None and (
+            self.fault_threshold is None or not 1 <= cfg.slow_debounce_n <= cfg.slow_debounce_m
+        ):
+            raise ValueError("a slow trigger needs the fast one and 1 ≤ slow_debounce_n ≤ m")
         if cfg.detector_every < 1:
             raise ValueError("detector_every must be at least 1")
         self._score = 0.0  # the latest autoencoder score, reported in events
@@ -75,6 +88,7 @@ class Decider:
         self.state = NORMAL
         self._recent: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
         self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.fault_debounce_m)
+        self._recent_slow: deque[tuple[bool, int]] = deque(maxlen=max(1, self.cfg.slow_debounce_m))
         self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
@@ -100,16 +114,20 @@ class Decider:
         fired_cls = False
         if self.fault_threshold is not None:
             logp = np.asarray(classify(), np.float64)
-            above_cls = bool(fault_evidence(logp, self._none) > self.fault_threshold)
-            self._recent_cls.append((above_cls, time_usec))
+            evidence = fault_evidence(logp, self._none)
+            self._recent_cls.append((bool(evidence > self.fault_threshold), time_usec))
             fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.fault_debounce_n
+            if self.slow_threshold is not None:
+                self._recent_slow.append((bool(evidence > self.slow_threshold), time_usec))
+                fired_cls |= sum(a for a, _ in self._recent_slow) >= cfg.slow_debounce_n
         fired = fired_ae or fired_cls
         if self.state == NORMAL:
             if not fired:
                 return []
             self.state = PENDING
             self._trigger_usec = time_usec
-            firsts = [t for a, t in (*self._recent, *self._recent_cls) if a]
+            recent = (*self._recent, *self._recent_cls, *self._recent_slow)
+            firsts = [t for a, t in recent if a]
             self._first_above_usec = min(firsts)
             self._above_run = 0
             self._below_run = 0

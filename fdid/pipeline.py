@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from fdid.bundle import Bundle
-from fdid.decision import Decider
 from fdid.events import Event
 from fdid.imu import ImuSample
 from fdid.resample import Resampler
@@ -61,7 +60,7 @@ class Pipeline:
         """Forget everything (vehicle reboot, landing, a new flight)."""
         b = self.bundle
         self.resampler = Resampler(b.rate_hz, self.config.max_gap_s)
-        self.decider = Decider(b.threshold, b.classes, b.decision, b.fault_threshold)
+        self.decider = b.decider()
         # the latest grid rows, each written twice (at k and k + window), so that the window
         # ending at any row is one contiguous slice; normalised a window at a time
         self._ring = np.zeros((2 * b.window, len(self._channels)), np.float64)

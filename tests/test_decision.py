@@ -236,3 +236,49 @@ def test_skipped_autoencoder_windows_leave_its_debounce_as_it_was():
 def test_detector_every_must_be_positive():
     with pytest.raises(ValueError, match="detector_every"):
         Decider(THR, DEFAULT_CLASSES, DecisionConfig(detector_every=0))
+
+
+def _evidence_probs(evidence: float, fault: str = "M4") -> np.ndarray:
+    """Class probabilities whose fault evidence log P(fault) - log P(none) is ``evidence``."""
+    p_fault = 1.0 / (1.0 + np.exp(-evidence))
+    out = np.full(len(DEFAULT_CLASSES), 1e-300)
+    out[0] = 1.0 - p_fault
+    out[DEFAULT_CLASSES.index(parse_class(fault))] = p_fault
+    return out
+
+
+def _run_evidence(evidence: np.ndarray, slow: float | None):
+    cfg = DecisionConfig(**{**CFG.__dict__, "fault_debounce_n": 3, "fault_debounce_m": 3})
+    dec = Decider(THR, DEFAULT_CLASSES, cfg, fault_threshold=9.0, slow_threshold=slow)
+    events = []
+    for i, ev in enumerate(evidence):
+        for e in dec.step(T0 + i * STEP, 1.0, lambda ev=ev: np.log(_evidence_probs(ev))):
+            events.append((i, e))
+    return events
+
+
+def test_the_slow_trigger_fires_on_moderate_evidence_that_persists():
+    # evidence 6 (under the fast trigger's 9, over the slow one's 5) from window 30 on:
+    # the slow trigger's 6 of 8 fires at window 35; the fast one alone never would
+    ev = np.full(80, -3.0)
+    ev[30:] = 6.0
+    events = _run_evidence(ev, slow=5.0)
+    assert [(i, e.event, e.motors) for i, e in events] == [(35, "fault", (4,))]
+    assert events[0][1].onset_time_usec == T0 + 30 * STEP
+    assert _run_evidence(ev, slow=None) == []
+    # 5 windows of it (a hard manoeuvre's moment) are not enough; 6 of the last 8 are
+    brief = np.full(80, -3.0)
+    brief[30:35] = 6.0
+    assert _run_evidence(brief, slow=5.0) == []
+    broken = np.full(80, -3.0)
+    broken[[30, 31, 33, 34, 36, 37]] = 6.0
+    got = [(i, e.event) for i, e in _run_evidence(broken, slow=5.0)]
+    assert got == [(37, "fault"), (37 + CFG.clear_windows, "clear")]
+
+
+def test_a_slow_trigger_needs_the_fast_one_and_a_valid_debounce():
+    with pytest.raises(ValueError, match="slow trigger"):
+        Decider(THR, DEFAULT_CLASSES, CFG, fault_threshold=None, slow_threshold=5.0)
+    bad = DecisionConfig(slow_debounce_n=9, slow_debounce_m=8)
+    with pytest.raises(ValueError, match="slow trigger"):
+        Decider(THR, DEFAULT_CLASSES, bad, fault_threshold=9.0, slow_threshold=5.0)

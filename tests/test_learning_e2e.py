@@ -47,6 +47,10 @@ def test_bundle_manifest_and_parity(tiny_bundle: Path) -> None:
     assert len(m["detector"]["mahalanobis_inv_cov"]) == 12
     assert m["training"]["seed"] == 3 and "fdid train" in m["training"]["command"]
     b = load_bundle(tiny_bundle)
+    # the three triggers' thresholds, the slow one debounced longer
+    assert b.fault_threshold == m["classifier"]["fault_threshold"]
+    assert b.slow_threshold == m["classifier"]["slow_threshold"] is not None
+    assert m["decision"]["slow_debounce_m"] > m["decision"]["fault_debounce_m"]
     x = np.random.default_rng(0).normal(size=(7, 25, 6)).astype(np.float32)
     assert b.scores(x).shape == (7,)
     p = b.probabilities(x)
@@ -176,34 +180,38 @@ def test_eval_writes_report_and_refuses_training_data(
     assert "# fdid evaluation report" in (rep / "report.md").read_text()
 
 
-def test_training_is_deterministic_for_a_seed(
+def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_thresholds(
     tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path
 ) -> None:
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    extra = tmp_path / "normal"  # normal flights for the thresholds alone
+    run_campaign(
+        CampaignSpec(flights=2, seed=4343, duration_s=10.0, kinds=("none",)),
+        extra,
+        workers=2,
+        progress=False,
+    )
     recipe = tiny_checkpoint.parent / "recipe.yaml"  # the one the fixture trained with
     again = tmp_path / "again"
-    assert (
-        main(
-            [
-                "train",
-                "--data",
-                str(tiny_campaign),
-                "--out",
-                str(again),
-                "--config",
-                str(recipe),
-                "--workers",
-                "1",
-            ]
-        )
-        == 0
-    )
+    args = ["train", "--data", str(tiny_campaign), "--out", str(again), "--config", str(recipe)]
+    assert main([*args, "--workers", "1", "--threshold-data", str(extra)]) == 0
     a = json.loads((tiny_checkpoint / "state.json").read_text())
     b = json.loads((again / "state.json").read_text())
-    assert a["threshold"] == b["threshold"] and a["fault_threshold"] == b["fault_threshold"]
+    # the same networks, seed for seed ...
     assert a["mahalanobis_mean"] == b["mahalanobis_mean"]
     assert [r["val_loss"] for r in a["history"]["dclnn"]] == [
         r["val_loss"] for r in b["history"]["dclnn"]
     ]
+    # ... and thresholds chosen over the validation flights and the extra ones: their hours
+    # added, each threshold the highest peak (no alarm allowed in so few hours) of more flights
+    assert len(b["flights"]["threshold"]) == 2 and a["flights"]["threshold"] == []
+    ha, hb = a["threshold_choice"]["normal_hours"], b["threshold_choice"]["normal_hours"]
+    assert hb > ha + 15 / 3600
+    for key in ("threshold", "fault_threshold", "slow_threshold"):
+        assert a[f"{key}_choice"]["alarms_at_threshold"] == 0
+        assert b[key] >= a[key]
+    assert "seed=4343" in b["meta"]["data"]
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ from fdid.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 _BUNDLE = None  # per worker process: loaded once by the pool initializer
+_GATE = True  # per worker process: the airborne gate (fdid eval --ungated turns it off)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,20 +40,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="training campaign for the (supervised) baselines",
     )
+    p.add_argument(
+        "--ungated",
+        action="store_true",
+        help="count alerts whatever the recorded armed and landed state says (as fdid run with "
+        "alert_only_airborne: false); by default, as fdid run does, only while armed and airborne",
+    )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
 
 
-def _init(models: str) -> None:
-    global _BUNDLE
+def _init(models: str, gate: bool = True) -> None:
+    global _BUNDLE, _GATE
     from fdid.bundle import load_bundle
 
     _BUNDLE = load_bundle(models, threads=1)
+    _GATE = gate
 
 
 def _one(flight):
     from fdid.evaluation.flights import evaluate_flight
 
-    return evaluate_flight(_BUNDLE, flight)
+    return evaluate_flight(_BUNDLE, flight, gate=_GATE)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,7 +85,9 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers or os.cpu_count() or 1
     log.info("evaluating %d flights on %d workers", len(test), workers)
     outcomes = []
-    with ProcessPoolExecutor(workers, initializer=_init, initargs=(args.models,)) as ex:
+    with ProcessPoolExecutor(
+        workers, initializer=_init, initargs=(args.models, not args.ungated)
+    ) as ex:
         for k, o in enumerate(ex.map(_one, test, chunksize=2), 1):
             outcomes.append(o)
             if k % 50 == 0 or k == len(test):
@@ -104,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         "data": sorted({f.campaign for f in test}),
         "training_data": sorted(trained_on),
         "overlap": overlap,
+        "airborne_gate": not args.ungated,
         "seconds": round(time.monotonic() - t0, 1),
     }
     report.write(out, summary, meta, baselines)

@@ -7,10 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fdid.airborne import airborne_spans, gate_windows
 from fdid.bundle import Bundle
 from fdid.classes import FaultClass
 from fdid.dataset import FlightData
-from fdid.decision import Decider, fault_evidence_batch
+from fdid.decision import fault_evidence_batch
 from fdid.events import Event
 
 ROC_FROM_S, ROC_TO_S = 0.05, 1.0  # fault windows for the ROC: ending in this span after onset
@@ -57,8 +58,10 @@ def detection_score(bundle: Bundle, scores: np.ndarray, log_probs: np.ndarray) -
     return detection
 
 
-def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
-    """Score every window of a flight and run the decision logic over them."""
+def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> FlightOutcome:
+    """Score every window of a flight and run the decision logic over them. With ``gate``, as
+    ``fdid run`` does by default: alerts only while the recording says armed and airborne, the
+    decision starting afresh each time it takes off; normal flight-hours are airborne ones."""
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     xn = bundle.normaliser.apply(x)
     scores = np.concatenate(
@@ -69,15 +72,33 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         or [np.zeros((0, len(bundle.classes)), np.float32)]
     )
     detection = detection_score(bundle, scores, logp)
-    decider = Decider(bundle.threshold, bundle.classes, bundle.decision, bundle.fault_threshold)
+    spans = airborne_spans(flight.tlog) if gate and flight.tlog is not None else None
+    span_of = (
+        gate_windows(spans, t, (bundle.window - 1) / bundle.rate_hz)
+        if spans is not None
+        else np.zeros(len(t), np.int64)
+    )
+    decider = bundle.decider()
     every = bundle.decision.detector_every  # the daemon's autoencoder skips the others
     events: list[Event] = []
+    episodes: list[Event] = []  # the alerts a user sees as new: the first of each episode
+    current, k, open_ = -1, 0, False  # the span in force, windows since it began, an alert open
     for i in range(len(scores)):
-        s = float(scores[i]) if i % every == 0 else None
-        events += decider.step(int(t[i]), s, lambda i=i: logp[i])
+        if span_of[i] >= 0 and span_of[i] != current:  # took off: the daemon starts afresh
+            current, k, open_, decider = int(span_of[i]), 0, False, bundle.decider()
+        s = float(scores[i]) if k % every == 0 else None
+        k += 1
+        step = decider.step(int(t[i]), s, lambda i=i: logp[i])
+        if span_of[i] < 0:
+            continue  # held, as the daemon holds them
+        for e in step:
+            if e.event in ("anomaly", "fault") and not open_:
+                episodes.append(e)
+            open_ = e.event != "clear"
+        events += step
     onset, normal_end = flight.onset_usec, flight.normal_end_usec
     label = np.full(len(t), -1, np.int8)
-    label[t < (normal_end if normal_end is not None else np.inf)] = 0
+    label[(t < (normal_end if normal_end is not None else np.inf)) & (span_of >= 0)] = 0
     if onset is not None:
         hi = onset + ROC_TO_S * 1e6
         if flight.impact_usec is not None:
@@ -89,7 +110,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         flight.fault_class,
         flight.thrust_factor,
         onset,
-        flight.normal_duration_s() / 3600.0,
+        flight.normal_duration_s(spans) / 3600.0,
         str(flight.label.get("mission")),
         events,
         t,
@@ -98,7 +119,8 @@ def evaluate_flight(bundle: Bundle, flight: FlightData) -> FlightOutcome:
         label,
     )
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
-    out.false_alarms = sum(1 for e in alerts if normal_end is None or e.time_usec < normal_end)
+    # one false alarm per alert episode, however often its identification was updated
+    out.false_alarms = sum(1 for e in episodes if normal_end is None or e.time_usec < normal_end)
     if onset is not None:
         after = [e for e in alerts if e.time_usec >= onset]
         if after:

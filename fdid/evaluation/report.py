@@ -106,7 +106,14 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
         f"{_fmt(d['delay_ms_max'])} ms",
         f"- false alarms {d['false_alarms']} in {s['normal_flight_hours']:.2f} h = "
         f"{_fmt(d['false_alarms_per_flight_hour'])} per flight-hour "
-        f"(by mission: {d['false_alarms_by_mission'] or 'none'})",
+        f"(by mission: {d['false_alarms_by_mission'] or 'none'}); one per alert episode, its "
+        "identification updates included; "
+        + (
+            "alerts and hours only while the recording says armed and airborne, as `fdid run` "
+            "alerts by default"
+            if meta.get("airborne_gate", True)
+            else "every alert and hour, armed and airborne or not (`--ungated`)"
+        ),
         "",
         "## Identification of the 15 propeller losses",
         "",

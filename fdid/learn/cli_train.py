@@ -27,7 +27,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="DIR",
-        help="campaign used only for validation (thresholds), e.g. normal flights",
+        help="campaign used only for validation (early stopping and thresholds), e.g. normal "
+        "flights",
+    )
+    p.add_argument(
+        "--threshold-data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="campaign of normal flights used only to choose the thresholds (more flight-hours "
+        "place them for a low false-alarm rate; the networks do not change)",
     )
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
@@ -40,22 +49,24 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     t0 = time.monotonic()
-    flights, val_only = [], []
+    flights, val_only, thr_only = [], [], []
     for d in args.data:
         flights += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
     for d in args.val_data:
         val_only += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
+    for d in args.threshold_data:
+        thr_only += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
         len(flights),
         len(args.data),
         time.monotonic() - t0,
     )
-    result = train(flights, cfg, val_only)
+    result = train(flights, cfg, val_only, thr_only)
     out = Path(args.out)
     meta = {
         "command": args.command_line,
-        "data": sorted({f.campaign for f in flights + val_only}),
+        "data": sorted({f.campaign for f in flights + val_only + thr_only}),
         "train_seconds": round(time.monotonic() - t0, 1),
     }
     save_checkpoint(result, cfg, out, meta)

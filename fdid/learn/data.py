@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdid.airborne import airborne_spans, gate_windows
 from fdid.classes import DEFAULT_CLASSES, FaultClass
 from fdid.dataset import FlightData
 from fdid.learn.config import DataConfig
@@ -30,6 +31,31 @@ def normal_windows(
     c = len(ch)
     allw = np.concatenate(per_flight) if per_flight else np.zeros((0, cfg.window, c))
     return allw, per_flight
+
+
+def threshold_windows(
+    flights: list[FlightData], cfg: DataConfig, stride: int
+) -> tuple[list[np.ndarray], float]:
+    """The windows that thresholds are chosen on, as the daemon alerts by default: normal
+    windows lying wholly inside a span where the recording says armed and airborne, one
+    (N, W, C) array per span (the daemon's decision starts afresh at each take-off); and those
+    spans' normal flight-hours. A flight without its recording counts whole."""
+    ch = channel_indices(cfg.channels)
+    runs: list[np.ndarray] = []
+    seconds = 0.0
+    for f in flights:
+        x, t = f.windows(cfg.window, stride, ch)
+        end = f.normal_end_usec
+        normal = t < end if end is not None else np.ones(len(t), bool)
+        if f.tlog is None:
+            runs.append(x[normal])
+            seconds += f.normal_duration_s()
+            continue
+        spans = airborne_spans(f.tlog)
+        span_of = gate_windows(spans, t, (cfg.window - 1) / cfg.rate_hz)
+        runs += [x[normal & (span_of == k)] for k in range(len(spans))]
+        seconds += f.normal_duration_s(spans)
+    return [r for r in runs if len(r)], seconds / 3600.0
 
 
 @dataclass

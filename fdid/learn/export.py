@@ -111,6 +111,8 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "classes": state["classes"],
             "fault_threshold": state.get("fault_threshold"),
             "fault_threshold_choice": state.get("fault_threshold_choice"),
+            "slow_threshold": state.get("slow_threshold"),
+            "slow_threshold_choice": state.get("slow_threshold_choice"),
         },
         "training": {
             "seed": cfg.seed,

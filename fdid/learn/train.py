@@ -8,6 +8,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -17,7 +18,7 @@ from fdid.classes import DEFAULT_CLASSES
 from fdid.dataset import FlightData, split_flights
 from fdid.decision import fault_evidence_batch
 from fdid.learn.config import OptimConfig, TrainConfig
-from fdid.learn.data import classifier_windows, normal_windows
+from fdid.learn.data import classifier_windows, normal_windows, threshold_windows
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, ThresholdChoice, debounced, select_threshold
 from fdid.windows import Normaliser, channel_indices
@@ -182,34 +183,66 @@ class TrainResult:
     parity_windows: np.ndarray  # (100, W, C) normalised validation windows for export checks
 
 
-def autoenc_threshold(
+def choose_thresholds(
     ae: AutoEnc,
     maha: Mahalanobis,
     norm: Normaliser,
+    net: Dclnn,
     per_flight: list[np.ndarray],
     hours: float,
     cfg: TrainConfig,
-) -> ThresholdChoice:
-    """The autoencoder's threshold on validation normal flights, each (N, window, C) at the
-    daemon's stride, scored as the daemon scores them: every ``detector_every``-th window from
-    the first, debounced n of m."""
+) -> dict[str, Any]:
+    """Each trigger's threshold on validation normal flights (``per_flight``: (N, window, C)
+    arrays at the daemon's stride, one per airborne span, see ``threshold_windows``), scored as
+    the daemon scores them (the autoencoder every ``detector_every``-th window from the first),
+    debounced as the Decider debounces, for an equal share of the false-alarm target. The
+    checkpoint state's threshold entries."""
     d = cfg.decision
-    deb = [
-        debounced(
-            maha.score(_errors(ae, norm.apply(x[:: d.detector_every]))), d.debounce_n, d.debounce_m
+    flights = [x for x in per_flight if len(x)]
+    slow = d.classifier_trigger and d.slow_debounce_n > 0
+    budget = d.target_false_alarms_per_hour / (1 + d.classifier_trigger + slow)
+
+    def choose(name: str, series: list[np.ndarray]) -> ThresholdChoice:
+        c = select_threshold(series, hours, budget, rule=d.threshold_rule)
+        log.info(
+            "%s threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
+            name,
+            c.threshold,
+            c.empirical,
+            c.extrapolated,
+            hours,
         )
-        for x in per_flight
-        if len(x)
-    ]
-    budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
-    return select_threshold(deb, hours, budget, rule=d.threshold_rule)
+        return c
+
+    scores = [maha.score(_errors(ae, norm.apply(x[:: d.detector_every]))) for x in flights]
+    ae_choice = choose("detector", [debounced(s, d.debounce_n, d.debounce_m) for s in scores])
+    out: dict[str, Any] = {"threshold": ae_choice.threshold, "threshold_choice": ae_choice.__dict__}
+    for key in ("fault_threshold", "slow_threshold"):
+        out[key], out[f"{key}_choice"] = None, None
+    if d.classifier_trigger:
+        ev = [fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE) for x in flights]
+        fast = choose(
+            "classifier trigger", [debounced(e, d.fault_debounce_n, d.fault_debounce_m) for e in ev]
+        )
+        out["fault_threshold"], out["fault_threshold_choice"] = fast.threshold, fast.__dict__
+        if slow:
+            sl = choose(
+                "slow trigger", [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in ev]
+            )
+            out["slow_threshold"], out["slow_threshold_choice"] = sl.threshold, sl.__dict__
+    return out
 
 
 def train(
-    flights: list[FlightData], cfg: TrainConfig, val_only: list[FlightData] | None = None
+    flights: list[FlightData],
+    cfg: TrainConfig,
+    val_only: list[FlightData] | None = None,
+    threshold_only: list[FlightData] | None = None,
 ) -> TrainResult:
-    """Both networks, the Mahalanobis model and the threshold, from campaign flights;
-    ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only."""
+    """Both networks, the Mahalanobis model and the thresholds, from campaign flights;
+    ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only,
+    ``threshold_only`` flights (normal flights) only to choose the thresholds: more hours there
+    place the thresholds for a low false-alarm rate without changing the networks."""
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
@@ -234,19 +267,6 @@ def train(
     ae = AutoEnc(cfg.autoenc)
     ae_hist = _fit("autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.seed)
     maha = Mahalanobis().fit(_errors(ae, xn_t.numpy()))
-    # --- threshold on validation normal flights, at the daemon's stride ----------------------
-    _, per_flight = normal_windows(val_f, dc, dc.stride)
-    d = cfg.decision
-    hours = sum(f.normal_duration_s() for f in val_f) / 3600.0
-    budget = d.target_false_alarms_per_hour / (2.0 if d.classifier_trigger else 1.0)
-    choice = autoenc_threshold(ae, maha, norm, per_flight, hours, cfg)
-    log.info(
-        "threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
-        choice.threshold,
-        choice.empirical,
-        choice.extrapolated,
-        hours,
-    )
     # --- classifier --------------------------------------------------------------------------
     ct = classifier_windows(train_f, dc, rng)
     cv = classifier_windows(val_f, dc, rng)
@@ -300,37 +320,20 @@ def train(
             cfg.seed + 2,
             metric=accuracy,
         )
-    fault_choice = None
-    if d.classifier_trigger:
-        deb_c = [
-            debounced(
-                fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE),
-                d.fault_debounce_n,
-                d.fault_debounce_m,
-            )
-            for x in per_flight
-            if len(x)
-        ]
-        fault_choice = select_threshold(deb_c, hours, budget, rule=d.threshold_rule)
-        log.info(
-            "classifier trigger: fault evidence threshold %.3f (empirical %.3f, tail %.3f)",
-            fault_choice.threshold,
-            fault_choice.empirical,
-            fault_choice.extrapolated,
-        )
+    # --- thresholds on validation normal flights, at the daemon's stride ----------------------
+    per_flight, hours = threshold_windows(val_f + list(threshold_only or []), dc, dc.stride)
+    thresholds = choose_thresholds(ae, maha, norm, net, per_flight, hours, cfg)
     state = {
         "normalisation": norm.as_dict(),
         "mahalanobis_mean": maha.mean_.tolist(),
         "mahalanobis_inv_cov": maha.inv_cov_.tolist(),
-        "threshold": choice.threshold,
-        "threshold_choice": choice.__dict__,
-        "fault_threshold": None if fault_choice is None else fault_choice.threshold,
-        "fault_threshold_choice": None if fault_choice is None else fault_choice.__dict__,
+        **thresholds,
         "classes": [c.name for c in DEFAULT_CLASSES],
         "history": {"autoenc": ae_hist, "dclnn": cl_hist},
         "flights": {
             "train": sorted(f"{f.campaign}/{f.name}" for f in train_f),
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
+            "threshold": sorted(f"{f.campaign}/{f.name}" for f in threshold_only or []),
         },
     }
     pick = rng.choice(len(xv), size=min(100, len(xv)), replace=False)
