@@ -178,6 +178,13 @@ def test_eval_writes_report_and_refuses_training_data(
     for fig in ("roc.png", "confusion.png", "delays.png", "scores.png"):
         assert (rep / fig).stat().st_size > 1000
     assert "# fdid evaluation report" in (rep / "report.md").read_text()
+    # by default as the daemon alerts (armed and airborne only); --ungated counts every hour
+    assert doc["meta"]["airborne_gate"] is True
+    args = ["eval", "--data", str(test_dir), "--models", str(tiny_bundle), "--workers", "2"]
+    assert main([*args, "--report", str(tmp_path / "r2"), "--ungated"]) == 0
+    raw = json.loads((tmp_path / "r2" / "report.json").read_text())
+    assert raw["meta"]["airborne_gate"] is False
+    assert raw["summary"]["normal_flight_hours"] > s["normal_flight_hours"]
 
 
 def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_thresholds(
