@@ -16,9 +16,8 @@ import numpy as np
 from fdid import mav
 from fdid.daemon import vehicle as vehicle_mod
 from fdid.daemon.vehicle import VehicleTracker
-from fdid.errors import DataError
 from fdid.imu import IMU_MSG_IDS, IMU_SOURCES
-from fdid.tlog import scan_frames
+from fdid.tlog import best_imu_source, read_frames
 
 HEARTBEAT, EXTENDED_SYS_STATE = 0, 245
 _STAMP = 8
@@ -29,15 +28,9 @@ def airborne_spans(tlog: str | Path, source: str = "auto") -> list[tuple[int, in
     the recording). A transition takes the time of the next ``source`` IMU sample, which is where
     the daemon, reading the stream in order, acts on it; gate state follows the vehicle the
     daemon would pick (the first autopilot HEARTBEAT)."""
-    p = Path(tlog)
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise DataError(f"{p}: cannot read ({e.strerror})") from None
-    frames = scan_frames(data)
-    if source == "auto":  # as read_imu picks it: the best IMU message present
-        present = {f[0] for f in frames}
-        source = next((s for s in IMU_SOURCES if IMU_MSG_IDS[s] in present), IMU_SOURCES[0])
+    data, frames = read_frames(tlog)
+    if source == "auto":  # as read_imu picks it
+        source = best_imu_source(frames) or IMU_SOURCES[0]
     imu_id = IMU_MSG_IDS[source]
     parser = mav.common().MAVLink(None)
     parser.robust_parsing = True
@@ -61,12 +54,12 @@ def airborne_spans(tlog: str | Path, source: str = "auto") -> list[tuple[int, in
                 msg = parser.decode(bytearray(data[start:end]))
             except Exception:  # pymavlink raises a bare MAVError on a bad CRC
                 continue
+            now = int.from_bytes(data[start - _STAMP : start], "big") / 1e6  # the tlog stamp
             if msgid == HEARTBEAT:
-                tracker.on_heartbeat(msg, int.from_bytes(data[start - _STAMP : start], "big") / 1e6)
+                tracker.on_heartbeat(msg, now)
             else:
                 tracker.on_extended_sys_state(msg)
             v = tracker.vehicle
-            now = int.from_bytes(data[start - _STAMP : start], "big") / 1e6
             now_flying = v is not None and v.flying(now)
             if now_flying and not flying:
                 opening = True

@@ -108,9 +108,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         known = {f.name for f in fields(DecisionConfig)}
         given = {k: v for k, v in m["decision"].items() if k in known}
         given.setdefault("detector_every", 1)  # bundles from before it scored every window
-        decision = DecisionConfig(**given)
-        if not isinstance(decision.detector_every, int) or decision.detector_every < 1:
-            raise BundleError(f"{mpath}: decision.detector_every must be a whole number ≥ 1")
+        decision = DecisionConfig(**given)  # its values are checked by the Decider, below
         classes = tuple(parse_class(c) for c in m["classifier"]["classes"])
         threshold = float(det["threshold"])
         ft = m["classifier"].get("fault_threshold")

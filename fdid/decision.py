@@ -79,8 +79,8 @@ class Decider:
             self.fault_threshold is None or not 1 <= cfg.slow_debounce_n <= cfg.slow_debounce_m
         ):
             raise ValueError("a slow trigger needs the fast one and 1 ≤ slow_debounce_n ≤ m")
-        if cfg.detector_every < 1:
-            raise ValueError("detector_every must be at least 1")
+        if not isinstance(cfg.detector_every, int) or cfg.detector_every < 1:
+            raise ValueError("detector_every must be a whole number ≥ 1")
         self._score = 0.0  # the latest autoencoder score, reported in events
         self.reset()
 

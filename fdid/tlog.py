@@ -81,20 +81,31 @@ def _valid(parser, frame: bytes) -> bool:
     return True
 
 
-def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
-    """The IMU samples of ``source`` (or the best one present, for ``auto``) from a tlog."""
+def read_frames(path: str | Path) -> tuple[bytes, list[tuple[int, int, int]]]:
+    """A tlog's bytes and its frames (:func:`scan_frames`); an unreadable file is a DataError."""
     p = Path(path)
     try:
         data = p.read_bytes()
     except OSError as e:
         raise DataError(f"{p}: cannot read ({e.strerror})") from None
-    frames = scan_frames(data)
-    counts = Counter(f[0] for f in frames)
+    return data, scan_frames(data)
+
+
+def best_imu_source(frames: list[tuple[int, int, int]]) -> str | None:
+    """The best IMU message present among ``frames`` (``auto``'s choice), None if none is."""
+    present = {f[0] for f in frames}
+    return next((s for s in IMU_SOURCES if IMU_MSG_IDS[s] in present), None)
+
+
+def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
+    """The IMU samples of ``source`` (or the best one present, for ``auto``) from a tlog."""
+    p = Path(path)
+    data, frames = read_frames(p)
     if source == "auto":
-        present = [s for s in IMU_SOURCES if counts.get(IMU_MSG_IDS[s], 0)]
-        if not present:
+        best = best_imu_source(frames)
+        if best is None:
             raise DataError(f"{p}: no IMU messages ({', '.join(IMU_SOURCES)})")
-        source = present[0]
+        source = best
     elif source not in IMU_MSG_IDS:
         raise DataError(
             f"unknown IMU source {source!r}: choose from auto, {', '.join(IMU_SOURCES)}"
