@@ -124,3 +124,11 @@ def test_good_connection_strings(url: str):
     from fdid.daemon.link import check_url
 
     assert check_url(url) == url
+
+
+def test_exponent_numbers_are_numbers(tmp_path: Path):
+    """YAML 1.1 reads ``5e-1`` as a string; the config reads it as the number a user meant."""
+    cfg = config.load(write(tmp_path, "heartbeat_hz: 5e-1\nreconnect_max_s: 1E+1\n"))
+    assert (cfg.heartbeat_hz, cfg.reconnect_max_s) == (0.5, 10.0)
+    with pytest.raises(ConfigError, match="heartbeat_hz"):
+        config.load(write(tmp_path, "heartbeat_hz: '5e-1x'\n"))

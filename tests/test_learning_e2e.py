@@ -241,6 +241,20 @@ def test_recipe_errors_name_the_key(tmp_path: Path, text: str, message: str) -> 
         load_config(f)
 
 
+def test_recipe_reads_exponent_numbers(tmp_path: Path) -> None:
+    """``lr: 1e-3`` is a float (PyYAML alone would read the string "1e-3")."""
+    from fdid.learn.config import load_config
+
+    f = tmp_path / "r.yaml"
+    f.write_text("optim_dclnn: {lr: 1e-3, weight_decay: 1E-5}\nhard_negatives: {lr: 5e-4}\n")
+    cfg = load_config(f)
+    assert (cfg.optim_dclnn.lr, cfg.optim_dclnn.weight_decay, cfg.hard_negatives.lr) == (
+        1e-3,
+        1e-5,
+        5e-4,
+    )
+
+
 def test_hard_negatives_are_the_most_fault_like_normal_windows(tiny_campaign: Path) -> None:
     """The mined windows are normal (before any onset) and have the highest fault evidence."""
     import dataclasses

@@ -174,13 +174,15 @@ def load_file(path: str | Path) -> DaemonConfig:
     """The defaults with a YAML file's keys set over them."""
     import yaml
 
+    from fdid.yamlconf import load_yaml
+
     p = Path(path)
     try:
         text = p.read_text()
     except OSError as e:
         raise ConfigError(f"config {p}: cannot read ({e.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as e:
         where = getattr(e, "problem_mark", None)
         line = f" line {where.line + 1}" if where is not None else ""

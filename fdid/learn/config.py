@@ -13,6 +13,7 @@ import yaml
 from fdid.decision import DecisionConfig
 from fdid.errors import ConfigError
 from fdid.learn.models import AutoEncConfig, ConvFront, DclnnConfig
+from fdid.yamlconf import load_yaml
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,7 @@ def load_config(path: str | Path | None) -> TrainConfig:
     cfg = TrainConfig()
     if path is not None:
         try:
-            raw = yaml.safe_load(Path(path).read_text()) or {}
+            raw = load_yaml(Path(path).read_text()) or {}
         except OSError as e:
             raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
         except yaml.YAMLError as e:
