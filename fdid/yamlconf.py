@@ -31,4 +31,4 @@ _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123
 
 def load_yaml(text: str) -> Any:
     """``yaml.safe_load(text)``, except that ``1e-5``-style numbers are floats."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
