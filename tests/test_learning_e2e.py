@@ -282,3 +282,17 @@ def test_hard_negatives_are_the_most_fault_like_normal_windows(tiny_campaign: Pa
     e_all = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(allx)), 0))[::-1]
     e_hard = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(hx)), 0))[::-1]
     assert np.allclose(e_hard, e_all[:7], atol=1e-5)
+
+
+def test_emphasise_early_repeats_only_early_fault_windows() -> None:
+    from fdid.learn.data import ClassifierSet, emphasise_early
+
+    delay = np.array([0.0, 0.02, 0.15, 0.16, 0.5, 0.0])
+    cs = ClassifierSet(
+        np.arange(6, dtype=float)[:, None, None], np.array([0, 3, 3, 4, 4, 0]), delay
+    )
+    out = emphasise_early(cs, 0.15, 2)
+    assert out.x[:6].ravel().tolist() == list(range(6))  # the original set comes first, whole
+    assert out.x[6:].ravel().tolist() == [1, 2, 1, 2]  # windows 1 and 2, twice more
+    assert out.y[6:].tolist() == [3, 3, 3, 3] and out.delay_s[6:].tolist() == [0.02, 0.15] * 2
+    assert emphasise_early(cs, 0.15, 0) is cs and emphasise_early(cs, 0.01, 2) is cs

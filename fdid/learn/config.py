@@ -31,6 +31,10 @@ class DataConfig:
     none_share: float = 0.5  # share of "no fault" windows in the classifier's training set
     none_weight: float = 0.5  # share of the classifier's loss weight on "no fault"
     classify_stride: int = 1  # samples between a faulty flight's classifier windows
+    # fault windows ending within early_s of onset are repeated early_repeats more times (the
+    # first 150 ms decide the delay); off by default: docs/learning_experiments.md §9
+    early_s: float = 0.15
+    early_repeats: int = 0
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"data.channels: {e}") from None
     if cfg.data.window < 8 or cfg.data.stride < 1 or cfg.data.classify_stride < 1:
         raise ConfigError("data.window must be ≥ 8, data.stride and data.classify_stride ≥ 1")
+    if cfg.data.early_repeats < 0 or cfg.data.early_s < 0:
+        raise ConfigError("data.early_repeats and data.early_s must be ≥ 0")
     hn = cfg.hard_negatives
     if hn.count < 0 or hn.repeats < 1 or hn.stride < 1 or hn.epochs < 0:
         raise ConfigError("hard_negatives: need count ≥ 0, repeats ≥ 1, stride ≥ 1, epochs ≥ 0")

@@ -105,3 +105,17 @@ def classifier_windows(
     return ClassifierSet(
         np.concatenate(xs), np.concatenate(ys).astype(np.int64), np.concatenate(ds)
     )
+
+
+def emphasise_early(cs: ClassifierSet, early_s: float, repeats: int) -> ClassifierSet:
+    """The set with each fault window ending within ``early_s`` of onset ``repeats`` more times
+    (appended): the classifier's first windows after onset set the delay, and they hold the
+    least fault. "No fault" windows are left alone."""
+    early = (cs.delay_s > 0) & (cs.delay_s <= early_s)
+    if repeats <= 0 or not early.any():
+        return cs
+    return ClassifierSet(
+        np.concatenate([cs.x] + [cs.x[early]] * repeats),
+        np.concatenate([cs.y] + [cs.y[early]] * repeats),
+        np.concatenate([cs.delay_s] + [cs.delay_s[early]] * repeats),
+    )

@@ -18,7 +18,12 @@ from fdid.classes import DEFAULT_CLASSES
 from fdid.dataset import FlightData, split_flights
 from fdid.decision import fault_evidence_batch
 from fdid.learn.config import OptimConfig, TrainConfig
-from fdid.learn.data import classifier_windows, normal_windows, threshold_windows
+from fdid.learn.data import (
+    classifier_windows,
+    emphasise_early,
+    normal_windows,
+    threshold_windows,
+)
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, ThresholdChoice, debounced, select_threshold
 from fdid.windows import Normaliser, channel_indices
@@ -268,7 +273,7 @@ def train(
     ae_hist = _fit("autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.seed)
     maha = Mahalanobis().fit(_errors(ae, xn_t.numpy()))
     # --- classifier --------------------------------------------------------------------------
-    ct = classifier_windows(train_f, dc, rng)
+    ct = emphasise_early(classifier_windows(train_f, dc, rng), dc.early_s, dc.early_repeats)
     cv = classifier_windows(val_f, dc, rng)
     counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
     log.info(
