@@ -221,6 +221,24 @@ def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_th
     assert "seed=4343" in b["meta"]["data"]
 
 
+def test_a_second_hard_negative_round_trains_on_after_the_first(
+    tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path
+) -> None:
+    """``rounds: 2`` is the one-round training, seed for seed, then one more mining and fit."""
+    recipe = (tiny_checkpoint.parent / "recipe.yaml").read_text()
+    assert "hard_negatives: {count: 40, epochs: 1}" in recipe
+    f = tmp_path / "rounds.yaml"
+    f.write_text(recipe.replace("{count: 40, epochs: 1}", "{count: 40, epochs: 1, rounds: 2}"))
+    out = tmp_path / "rounds"
+    args = ["train", "--data", str(tiny_campaign), "--out", str(out), "--config", str(f)]
+    assert main([*args, "--workers", "1"]) == 0
+    a = json.loads((tiny_checkpoint / "state.json").read_text())["history"]["dclnn"]
+    b = json.loads((out / "state.json").read_text())["history"]["dclnn"]
+    assert len(b) == len(a) + 1  # one more epoch: the second round's
+    assert [r["val_loss"] for r in b[: len(a)]] == [r["val_loss"] for r in a]
+    assert b[-1]["val_loss"] != a[-1]["val_loss"]
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [
@@ -229,6 +247,8 @@ def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_th
         ("optim_autoenc: {epochs: 1.5}", "'optim_autoenc.epochs': expected an integer"),
         ("data: {channels: [accel, baro]}", "data.channels"),
         ("seed: [1]", "'seed': expected int"),
+        ("hard_negatives: {rounds: 0}", "rounds ≥ 1"),
+        ("data: {early_repeats: -1}", "early_repeats"),
     ],
 )
 def test_recipe_errors_name_the_key(tmp_path: Path, text: str, message: str) -> None:

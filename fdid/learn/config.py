@@ -44,6 +44,7 @@ class HardNegativeConfig:
     The false-alarm rate is set by these rare windows, which random sampling almost never draws."""
 
     count: int = 1000  # 0: off (see docs/learning_experiments.md)
+    rounds: int = 1  # mine and train on again: each round adds the new most fault-like windows
     repeats: int = 3
     stride: int = 2  # stride of the normal windows searched
     epochs: int = 3
@@ -135,8 +136,10 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
     if cfg.data.early_repeats < 0 or cfg.data.early_s < 0:
         raise ConfigError("data.early_repeats and data.early_s must be ≥ 0")
     hn = cfg.hard_negatives
-    if hn.count < 0 or hn.repeats < 1 or hn.stride < 1 or hn.epochs < 0:
-        raise ConfigError("hard_negatives: need count ≥ 0, repeats ≥ 1, stride ≥ 1, epochs ≥ 0")
+    if hn.count < 0 or hn.repeats < 1 or hn.stride < 1 or hn.epochs < 0 or hn.rounds < 1:
+        raise ConfigError(
+            "hard_negatives: need count ≥ 0, rounds ≥ 1, repeats ≥ 1, stride ≥ 1, epochs ≥ 0"
+        )
     if not 0 < cfg.data.rate_hz <= 1000:
         raise ConfigError("data.rate_hz must be in (0, 1000]")
     if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:

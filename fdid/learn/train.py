@@ -301,14 +301,16 @@ def train(
         metric=accuracy,
     )
     hn = cfg.hard_negatives
-    if hn.count and hn.epochs:
-        hx = _hard_negatives(net, norm, train_f, cfg)
+    mined: list[np.ndarray] = []
+    for r in range(hn.rounds if hn.count and hn.epochs else 0):
+        mined.append(_hard_negatives(net, norm, train_f, cfg))
+        hx = np.concatenate(mined)  # this round's windows and every earlier round's
         x2 = np.concatenate([ct.x, np.repeat(hx, hn.repeats, axis=0)])
         y2 = np.concatenate([ct.y, np.zeros(len(hx) * hn.repeats, np.int64)])
         counts2 = np.bincount(y2, minlength=len(DEFAULT_CLASSES))
         weights2 = torch.tensor(_class_weights(counts2, dc.none_weight), dtype=torch.float32)
         cl_hist += _fit(
-            "dclnn (hard negatives)",
+            f"dclnn (hard negatives{f', round {r + 1}' if hn.rounds > 1 else ''})",
             net,
             nn.CrossEntropyLoss(weight=weights2),
             torch.from_numpy(norm.apply(x2)),
@@ -322,7 +324,7 @@ def train(
                 weight_decay=cfg.optim_dclnn.weight_decay,
                 patience=hn.epochs,
             ),
-            cfg.seed + 2,
+            cfg.seed + 2 + r,
             metric=accuracy,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
