@@ -30,7 +30,7 @@ from fdid.events import Event
 class DecisionConfig:
     """How scores become alerts; chosen at training time and carried in the bundle's manifest."""
 
-    target_false_alarms_per_hour: float = 0.05  # shared equally by the two detectors
+    target_false_alarms_per_hour: float = 0.05  # shared equally by the triggers
     threshold_rule: str = "empirical"  # or "stricter": also an exponential tail extrapolation
     classifier_trigger: bool = True  # the classifier's fault evidence may trigger as well
     fault_debounce_n: int = 2  # ... when n of the last m windows have evidence above its

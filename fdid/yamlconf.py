@@ -1,8 +1,9 @@
 """Reading YAML configuration files with numbers as people write them.
 
-PyYAML follows YAML 1.1, where ``1e-5`` (no dot) is the *string* "1e-5", so ``lr: 1e-3`` in a
-recipe would be refused as "expected float". This loader adds YAML 1.2's float pattern to the
-safe loader, so ``1e-5``, ``1E+3`` and ``.5`` are floats as well; everything else is safe_load's.
+PyYAML follows YAML 1.1, where a float needs a dot and its exponent a sign, so ``lr: 1e-3`` in a
+recipe was the *string* "1e-3" and refused as "expected float". This loader adds what YAML 1.2
+also reads as a float, an exponent without a dot or without a sign (``1e-5``, ``1E3``,
+``2.5e3``), to the safe loader; everything else is safe_load's.
 """
 
 from __future__ import annotations
@@ -12,21 +13,14 @@ from typing import Any
 
 import yaml
 
-_FLOAT_12 = re.compile(
-    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+][0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""",
-    re.X,
-)
+_EXPONENT = re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
 
 
 class _Loader(yaml.SafeLoader):
-    """safe_load's loader with YAML 1.2 floats (a class of its own: the resolver is per class)."""
+    """safe_load's loader, and those floats (a class of its own: the resolver is per class)."""
 
 
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT, list("-+0123456789"))
 
 
 def load_yaml(text: str) -> Any:

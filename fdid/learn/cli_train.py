@@ -49,13 +49,15 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     t0 = time.monotonic()
-    flights, val_only, thr_only = [], [], []
-    for d in args.data:
-        flights += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
-    for d in args.val_data:
-        val_only += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
-    for d in args.threshold_data:
-        thr_only += load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
+
+    def load(dirs: list[str]) -> list:
+        return [
+            f
+            for d in dirs
+            for f in load_campaign(d, cfg.data.rate_hz, cfg.data.source, args.workers)
+        ]
+
+    flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
         len(flights),
