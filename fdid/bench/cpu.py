@@ -172,7 +172,12 @@ def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
 
 
 def live(
-    models: Path, hz: float, window_s: float, py_spy: Path | None, record: Path | None
+    models: Path,
+    hz: float,
+    window_s: float,
+    py_spy: Path | None,
+    record: Path | None,
+    config: Path | None = None,
 ) -> dict[str, Any]:
     """make bench's CPU run with context switches, the user/system split and optional py-spy."""
     import shutil
@@ -203,7 +208,8 @@ def live(
         extra["system_pct"] = round(100 * (u1[1] - extra["us0"][1]) / dt, 2)
 
     out = cpu_run(models, Path(tempfile.mkdtemp(prefix="fdid-cpu-")), hz, 3.0, window_s,
-                  probe=probe, record=record)  # fmt: skip
+                  probe=probe, record=record,
+                  daemon_args=["--config", str(config)] if config else None)  # fmt: skip
     spy = extra.pop("spy", None)
     if spy is not None:
         spy.wait(30)
@@ -222,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=float, default=10.0, help="live: steady window, s")
     p.add_argument("--py-spy", type=Path, metavar="FILE", help="live: raw py-spy profile here")
     p.add_argument("--record", type=Path, metavar="TLOG", help="live: keep the flight's tlog")
+    p.add_argument("--config", type=Path, metavar="FILE", help="live: fdid run --config FILE")
     p.add_argument("--paced", action="store_true", help="replay: at the tlog's own pace")
     p.add_argument("--stub-models", action="store_true",
                    help="replay: the models' outputs recorded first, then played back")  # fmt: skip
@@ -233,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     models = (args.models or default_models()).resolve()
     load = Path("/proc/loadavg").read_text().split()[:3]
     if args.mode == "live":
-        out = live(models, args.hz, args.window, args.py_spy, args.record)
+        out = live(models, args.hz, args.window, args.py_spy, args.record, args.config)
     else:
         if args.tlog is None:
             p.error("replay needs a TLOG")

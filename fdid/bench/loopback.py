@@ -584,9 +584,11 @@ def fly(
     record: bool = False,
     during: Callable[[Daemon, Vehicle], None] | None = None,
     ports: tuple[int, int] | None = None,
+    daemon_args: list[str] | None = None,
 ) -> FlightResult:
     """Fly ``spec`` through the chain; everything started here is stopped before it returns.
-    ``ports``: (ground station, vehicle link) UDP ports on 127.0.0.1; default: free ones."""
+    ``ports``: (ground station, vehicle link) UDP ports on 127.0.0.1; default: free ones;
+    ``daemon_args``: more arguments for ``fdid run``."""
     workdir.mkdir(parents=True, exist_ok=True)
     gcs_port, vehicle_port = ports or (free_udp_port(), free_udp_port())
     listener = Listener(gcs_port, on_message)
@@ -594,7 +596,7 @@ def fly(
     vehicle: Vehicle | None = None
     tlog = workdir / "flight.tlog" if record else None
     try:
-        daemon = Daemon(models, vehicle_port, gcs_port, workdir, on_status)
+        daemon = Daemon(models, vehicle_port, gcs_port, workdir, on_status, daemon_args)
         ready = daemon.wait_ready()
         if on_ready is not None:
             on_ready(ready)

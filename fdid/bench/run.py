@@ -136,9 +136,10 @@ def cpu_run(
     window_s: float,
     probe: Any = None,
     record: Path | None = None,
+    daemon_args: list[str] | None = None,
 ) -> dict:
     """``probe(daemon, "start" | "end")``, if given, is called at both ends of the window;
-    ``record`` keeps the flight's tlog there."""
+    ``record`` keeps the flight's tlog there; ``daemon_args`` go to ``fdid run``."""
     import shutil
 
     from fdid.bench.loopback import FlightSpec, cpu_seconds, fly
@@ -179,7 +180,7 @@ def cpu_run(
         out["status_during_window"] = sorted(set(statuses[n0:] or statuses[-1:]))
 
     r = fly(spec, models, work / f"cpu{imu_hz:g}", on_status=statuses.append, during=during,
-            record=record is not None)  # fmt: skip
+            record=record is not None, daemon_args=daemon_args)  # fmt: skip
     if record is not None and r.tlog is not None:
         shutil.copyfile(r.tlog, record)
     log = (r.events, (work / f"cpu{imu_hz:g}" / "fdid-run.log").read_text(errors="replace"))

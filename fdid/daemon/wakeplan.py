@@ -10,7 +10,11 @@ late, waits for it as before).
 When a sample should arrive comes from the stream itself: ``offset_s`` is the least
 ``arrival − vehicle time`` seen lately (the freshest sample of a read), leaking upwards slowly so
 that it follows a link whose delay grows. It restarts when the two clocks jump apart (a vehicle
-reboot, a replay started again).
+reboot, a replay started again). Samples that travel in groups (two IMU samples to a packet)
+arrive later than that for all but the last of a group; the loop then wakes a second time, for
+the sample, as it would without the plan. (Learning that lateness was tried: on a busy machine
+it learnt the jitter's tail and added 6 ms of alert latency, for 50 wake-ups a second instead of
+about 100.)
 """
 
 from __future__ import annotations
