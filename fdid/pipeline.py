@@ -70,19 +70,6 @@ class Pipeline:
         self._windows = 0  # windows since the start or the last gap: the detector's phase
         self._last_score: float | None = None
 
-    def next_window_usec(self) -> float | None:
-        """Vehicle time of the grid row that completes the next window (a sample at or after it
-        is needed); None before the first sample of a grid."""
-        rs = self.resampler
-        if rs.last_time_usec is None:
-            return None
-        b = self.bundle
-        if self._since_window < 0:
-            rows = max(b.window - self._rows, 1)
-        else:
-            rows = max(b.stride - self._since_window, 1)
-        return rs.next_grid_usec + (rows - 1) * 1e6 / b.rate_hz
-
     def push(self, sample: ImuSample) -> list[Event]:
         self.stats["samples"] += 1
         v = sample.values()

@@ -46,16 +46,6 @@ class Resampler:
             raise ValueError("rate_hz must be positive")
         self._period_us = 1e6 / self.rate_hz
 
-    @property
-    def last_time_usec(self) -> int | None:
-        """The latest sample taken on the current grid (None before one)."""
-        return self._last_t
-
-    @property
-    def next_grid_usec(self) -> float:
-        """The next grid point's time: a sample at or after it completes it."""
-        return self._next_t
-
     def reset(self) -> None:
         """Forget the past; the next sample starts a new grid."""
         self._last_t = None

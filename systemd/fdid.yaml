@@ -79,12 +79,6 @@ reconnect_max_s: 30.0
 # UDP receive buffer in bytes (absorbs bursts and floods of other traffic).
 udp_rcvbuf_bytes: 4194304
 
-# Between two of the model's windows nothing is due: sleep until the IMU sample that completes
-# the next window should arrive, then read everything buffered meanwhile at once, instead of
-# waking for every datagram (a 200 Hz stream: about 50 wake-ups a second instead of 100-200,
-# the same alert latency). false: wake for every datagram.
-batch_reads: true
-
 # Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
 # and logged at most this often, in seconds.
 stats_log_s: 10.0

@@ -43,7 +43,6 @@ class DaemonConfig:
     reconnect_min_s: float = 0.5  # first back-off after a lost link
     reconnect_max_s: float = 30.0  # longest back-off
     udp_rcvbuf_bytes: int = 4 * 1024 * 1024  # socket receive buffer (absorbs bursts and floods)
-    batch_reads: bool = True  # sleep until the next window's sample is due, then read it all
     stats_log_s: float = 10.0  # bad-input counters are logged at most this often
 
     def validate(self) -> DaemonConfig:
@@ -122,7 +121,6 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "reconnect_min_s": ("float",),
     "reconnect_max_s": ("float",),
     "udp_rcvbuf_bytes": ("int",),
-    "batch_reads": ("bool",),
     "stats_log_s": ("float",),
 }
 _WORDS = {

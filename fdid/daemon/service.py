@@ -38,7 +38,6 @@ from fdid.daemon.outputs import (
 )
 from fdid.daemon.poller import Poller
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
-from fdid.daemon.wakeplan import WakePlan
 from fdid.events import Event
 from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
 
@@ -169,8 +168,6 @@ class Service:
         self._next_error_log = 0.0
         self._status_words = ""
         self._poller: Poller | None = None  # the live loop's, made by run()
-        self._wake = WakePlan()  # when the next window's sample should arrive (live loop)
-        self._last_batch = 0  # chunks the live loop's last read of the vehicle link returned
         self._next_status = 0.0
 
     # --- input -------------------------------------------------------------------------------
@@ -245,7 +242,6 @@ class Service:
             return
         self.counts["imu"] += 1
         self.stream.sample(now)
-        self._wake.observe(sample.time_usec, now)
         self.last_time_usec = sample.time_usec
         events = self.pipeline.push(sample)
         if events:
@@ -567,8 +563,6 @@ class Service:
         # (late by a gap between datagrams at most), and a timer wake-up between two bursts of
         # IMU costs a context switch
         timeout = TICK_S
-        if fds and self.cfg.batch_reads:
-            self._hold(clock)
         if fds:
             if self._poller is None:
                 self._poller = Poller()
@@ -587,9 +581,7 @@ class Service:
             if lk is None:
                 continue
             chunks = lk.read(now)
-            if lk is self.link:
-                self._last_batch = len(chunks)
-            else:
+            if lk is not self.link:
                 self.counts["alert_link_bytes"] += sum(len(c) for c in chunks)
                 continue
             datagram = lk.datagram
@@ -603,18 +595,6 @@ class Service:
                         log.exception("internal error while handling input (continuing)")
             if not lk.is_open:
                 self.scanner.reset()
-
-    def _hold(self, clock: Callable[[], float]) -> None:
-        """Sleep until the sample that completes the next window should have arrived (see
-        :mod:`fdid.daemon.wakeplan`); what arrives meanwhile waits in the kernel's buffer."""
-        if self.state is not State.MONITORING and self.state is not State.ALERT:
-            return
-        due = getattr(self.pipeline, "next_window_usec", None)
-        if due is None:
-            return
-        hold = self._wake.hold_s(due(), clock(), self._last_batch)
-        if hold > 0.0:
-            time.sleep(hold)
 
     def close(self) -> None:
         """Flush and close: alert log, links, notifier; log a summary."""
