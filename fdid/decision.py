@@ -9,6 +9,10 @@ twice: high for a few windows (the fast trigger), or moderate for longer (the sl
 single motors and diagonal pairs, whose evidence plateaus about as high as hard manoeuvres reach
 for a moment, but does not fall back).
 
+The cause is the classifier's mean class probabilities over the latest windows; a partial loss's
+motor comes from the first windows of the evidence run that led to the trigger instead
+(``partial_span_s``), because the classifier names it right early and then drifts to others.
+
 The daemon, ``fdid replay`` and ``fdid eval`` all drive this same :class:`Decider`; they differ only
 in where scores and class probabilities come from (live ONNX calls or precomputed batches).
 """
@@ -50,10 +54,14 @@ class DecisionConfig:
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
     identify_horizon_s: float = 0.5  # identification may be revised this long after the trigger
     identify_windows: int = 5  # identification: mean class probabilities of the latest windows
+    # a partial loss's motor: from the classifier's first windows of the evidence run that led to
+    # the trigger, this long (its later windows drift to other motors); 0: as any other class
+    partial_span_s: float = 0.15
     clear_windows: int = 50  # windows back under the threshold before a "clear"
 
 
 NORMAL, PENDING, ALERT = "normal", "pending", "alert"
+HISTORY_WINDOWS = 64  # the classifier's recent windows kept for a partial loss's motor
 
 
 class Decider:
@@ -81,6 +89,9 @@ class Decider:
             raise ValueError("a slow trigger needs the fast one and 1 ≤ slow_debounce_n ≤ m")
         if not isinstance(cfg.detector_every, int) or cfg.detector_every < 1:
             raise ValueError("detector_every must be a whole number ≥ 1")
+        if not cfg.partial_span_s >= 0:
+            raise ValueError("partial_span_s must be ≥ 0")
+        self._partials = [i for i, c in enumerate(classes) if c.kind == "partial"]
         self._score = 0.0  # the latest autoencoder score, reported in events
         self.reset()
 
@@ -96,6 +107,8 @@ class Decider:
         self._probs: deque[np.ndarray] = deque(maxlen=self.cfg.identify_windows)
         self._named: FaultClass | None = None
         self._alerted = False
+        # (window end, fault evidence, log-probabilities) of the latest classifier windows
+        self._history: deque[tuple[int, float, np.ndarray]] = deque(maxlen=HISTORY_WINDOWS)
 
     def step(
         self, time_usec: int, score: float | None, classify: Callable[[], np.ndarray]
@@ -115,6 +128,7 @@ class Decider:
         if self.fault_threshold is not None:
             logp = np.asarray(classify(), np.float64)
             evidence = fault_evidence(logp, self._none)
+            self._history.append((time_usec, evidence, logp))
             self._recent_cls.append((bool(evidence > self.fault_threshold), time_usec))
             fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.fault_debounce_n
             if self.slow_threshold is not None:
@@ -144,6 +158,8 @@ class Decider:
             best = int(np.argmax(mean))
             conf = float(mean[best])
             cls = self.classes[best]
+            if cls.kind == "partial":
+                cls = self._partial_motor(time_usec) or cls
             if cls.kind != "none" and conf >= cfg.min_confidence:
                 if cls != self._named:
                     self._named = cls
@@ -161,6 +177,27 @@ class Decider:
                 events.append(self._event("clear", time_usec, score, None, None, None))
             self.reset()
         return events
+
+    def _partial_motor(self, now_usec: int) -> FaultClass | None:
+        """The partial-loss class most likely over the first ``partial_span_s`` of the evidence
+        run that led to the trigger: from the trigger's window back while the window before it
+        had evidence above the classifier's lowest threshold. None when there is no such run
+        (an autoencoder trigger, no classifier trigger) or the rule is off."""
+        span_usec = self.cfg.partial_span_s * 1e6
+        low = self.slow_threshold if self.slow_threshold is not None else self.fault_threshold
+        if not span_usec or low is None or not self._partials:
+            return None
+        hist = list(self._history)
+        times = [t for t, _, _ in hist]
+        if self._trigger_usec not in times:
+            return None
+        k = times.index(self._trigger_usec)
+        while k > 0 and hist[k - 1][1] > low:
+            k -= 1
+        end = min(now_usec, times[k] + span_usec)
+        span = [lp for t, _, lp in hist[k:] if t <= end]
+        p = np.mean(np.exp(np.asarray(span)[:, self._partials]), axis=0)
+        return self.classes[self._partials[int(np.argmax(p))]]
 
     def _event(self, kind, time_usec, score, fault_kind, cls, conf) -> Event:
         return Event(
