@@ -181,8 +181,9 @@ class Decider:
     def _partial_motor(self, now_usec: int) -> FaultClass | None:
         """The partial-loss class most likely over the first ``partial_span_s`` of the evidence
         run that led to the trigger: from the trigger's window back while the window before it
-        had evidence above the classifier's lowest threshold. None when there is no such run
-        (an autoencoder trigger, no classifier trigger) or the rule is off."""
+        had evidence above the classifier's lowest threshold (a trigger without such a run, the
+        autoencoder's, starts the span at the trigger). None when the rule is off or the classifier
+        is not a trigger (it did not see the windows before)."""
         span_usec = self.cfg.partial_span_s * 1e6
         low = self.slow_threshold if self.slow_threshold is not None else self.fault_threshold
         if not span_usec or low is None or not self._partials:
