@@ -247,12 +247,14 @@ def _evidence_probs(evidence: float, fault: str = "M4") -> np.ndarray:
     return out
 
 
-def _run_evidence(evidence: np.ndarray, slow: float | None):
-    cfg = DecisionConfig(**{**CFG.__dict__, "fault_debounce_n": 3, "fault_debounce_m": 3})
+def _run_evidence(evidence: np.ndarray, slow: float | None, fault_at=lambda i: "M4", **cfg_kw):
+    """Windows of the given fault evidence for the class ``fault_at(i)`` (default M4)."""
+    cfg = DecisionConfig(**{**CFG.__dict__, "fault_debounce_n": 3, "fault_debounce_m": 3, **cfg_kw})
     dec = Decider(THR, DEFAULT_CLASSES, cfg, fault_threshold=9.0, slow_threshold=slow)
     events = []
     for i, ev in enumerate(evidence):
-        for e in dec.step(T0 + i * STEP, 1.0, lambda ev=ev: np.log(_evidence_probs(ev))):
+        probs = _evidence_probs(ev, fault_at(i))
+        for e in dec.step(T0 + i * STEP, 1.0, lambda p=probs: np.log(p)):
             events.append((i, e))
     return events
 
@@ -284,32 +286,22 @@ def test_a_slow_trigger_needs_the_fast_one_and_a_valid_debounce():
         Decider(THR, DEFAULT_CLASSES, bad, fault_threshold=9.0, slow_threshold=5.0)
 
 
-def _run_classes(evidence: np.ndarray, fault_at, cfg: DecisionConfig):
-    dec = Decider(THR, DEFAULT_CLASSES, cfg, fault_threshold=9.0, slow_threshold=5.0)
-    events = []
-    for i, ev in enumerate(evidence):
-        probs = _evidence_probs(ev, fault_at(i))
-        for e in dec.step(T0 + i * STEP, 1.0, lambda p=probs: np.log(p)):
-            events.append((i, e))
-    return events
-
-
 def test_a_partial_loss_is_named_from_the_first_windows_of_its_evidence_run():
     # moderate evidence from window 30 on: the classifier says P3 for its first two windows,
     # then drifts to P1; the slow trigger fires at window 35, when the latest windows say P1
     ev = np.full(80, -3.0)
     ev[30:] = 6.0
     drift = lambda i: "P3" if i < 32 else "P1"  # noqa: E731
-    cfg = DecisionConfig(**{**CFG.__dict__, "partial_span_s": 0.15})  # windows 30 and 31
-    got = [(i, e.event, e.kind, e.motors) for i, e in _run_classes(ev, drift, cfg)]
+    span = {"partial_span_s": 0.15}  # windows 30 and 31
+    got = [(i, e.event, e.kind, e.motors) for i, e in _run_evidence(ev, 5.0, drift, **span)]
     assert got[0] == (35, "fault", "partial", (3,))
     assert all(m == (3,) for _, _, _, m in got if m)  # not revised to the drifted motor
-    off = DecisionConfig(**{**cfg.__dict__, "partial_span_s": 0.0})
-    got = [(i, e.event, e.kind, e.motors) for i, e in _run_classes(ev, drift, off)]
+    off = {"partial_span_s": 0.0}
+    got = [(i, e.event, e.kind, e.motors) for i, e in _run_evidence(ev, 5.0, drift, **off)]
     assert got[0] == (35, "fault", "partial", (1,))
     # a propeller loss is named as before, whatever its first windows said
     loss = lambda i: "P3" if i < 32 else "M1"  # noqa: E731
-    got = [(i, e.event, e.kind, e.motors) for i, e in _run_classes(ev, loss, cfg)]
+    got = [(i, e.event, e.kind, e.motors) for i, e in _run_evidence(ev, 5.0, loss, **span)]
     assert got[0] == (35, "fault", "prop_loss", (1,))
     with pytest.raises(ValueError, match="partial_span_s"):
         Decider(THR, DEFAULT_CLASSES, DecisionConfig(partial_span_s=-1.0))
