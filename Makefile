@@ -44,8 +44,12 @@ models: setup
 		--out $(CAMPAIGNS)/val-normal
 	$(BIN)/firmware-sim campaign --flights 450 --seed 1004 --duration 120 --kinds none \
 		--out $(CAMPAIGNS)/val-normal-b
+	$(BIN)/firmware-sim campaign --flights 240 --seed 1006 --duration 30 --kinds partial \
+		--out $(CAMPAIGNS)/train-partial
+	$(BIN)/firmware-sim campaign --flights 680 --seed 1005 --duration 30 --out $(CAMPAIGNS)/train-b
 	$(BIN)/fdid train --data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
-		--threshold-data $(CAMPAIGNS)/val-normal-b --out data/checkpoints/default
+		--threshold-data $(CAMPAIGNS)/val-normal-b --namer-data $(CAMPAIGNS)/train-partial \
+		--namer-data $(CAMPAIGNS)/train-b --out data/checkpoints/default
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)

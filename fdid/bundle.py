@@ -1,12 +1,13 @@
-"""The model bundle: two ONNX files and ``manifest.json`` (channels, rate, window, stride,
-normalisation, Mahalanobis mean and inverse covariance, threshold and debounce, classes, training
-data seed and command, sha256 of each file). Loading verifies all of it, so a corrupt or
-mismatched bundle is a clear error, never a wrong answer."""
+"""The model bundle: two ONNX files (three with the partial-loss namer) and ``manifest.json``
+(channels, rate, window, stride, normalisation, Mahalanobis mean and inverse covariance, threshold
+and debounce, classes, training data seed and command, sha256 of each file). Loading verifies
+all of it, so a corrupt or mismatched bundle is a clear error, never a wrong answer."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from fdid.windows import Normaliser, channel_indices
 
 MANIFEST = "manifest.json"
 FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
-DETECTOR, CLASSIFIER = "detector.onnx", "classifier.onnx"
+DETECTOR, CLASSIFIER, NAMER = "detector.onnx", "classifier.onnx", "namer.onnx"
 
 
 def sha256_file(path: Path) -> str:
@@ -51,11 +52,25 @@ class Bundle:
     classifier: Any
     fault_threshold: float | None = None  # classifier trigger (fault evidence), if any
     slow_threshold: float | None = None  # its slow trigger (lower, debounced longer), if any
+    namer: Any = None  # the partial-loss namer's session, if the bundle has one
+    namer_motors: tuple[int, ...] = ()  # the motor of each of its outputs
 
-    def decider(self) -> Decider:
-        """A fresh decision state machine with this bundle's thresholds and settings."""
+    def decider(self, windows: Callable[[Sequence[Any]], np.ndarray] | None = None) -> Decider:
+        """A fresh decision state machine with this bundle's thresholds and settings. With a
+        namer, ``windows`` turns the window handles given to ``Decider.step`` into a (B, window,
+        C) batch of normalised windows (default: the handles are (1, window, C) arrays)."""
+        namer = None
+        if self.namer is not None:
+            batch = windows or (lambda handles: np.concatenate(list(handles)))
+            namer = lambda handles: self.namer_log_probabilities(batch(handles))  # noqa: E731
         return Decider(
-            self.threshold, self.classes, self.decision, self.fault_threshold, self.slow_threshold
+            self.threshold,
+            self.classes,
+            self.decision,
+            self.fault_threshold,
+            self.slow_threshold,
+            namer=namer,
+            namer_motors=self.namer_motors,
         )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
@@ -69,6 +84,10 @@ class Bundle:
     def log_probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, n_classes) class log-probabilities."""
         return self.classifier.run(None, {"x": windows})[0]
+
+    def namer_log_probabilities(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B, 4) log-probabilities of ``namer_motors``."""
+        return self.namer.run(None, {"x": np.ascontiguousarray(windows, np.float32)})[0]
 
     def probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, n_classes) class probabilities."""
@@ -115,6 +134,9 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         fault_threshold = None if ft is None else float(ft)
         st = m["classifier"].get("slow_threshold")
         slow_threshold = None if st is None else float(st)
+        nm = m.get("namer")
+        namer_motors = tuple(int(k) for k in nm["motors"]) if nm is not None else ()
+        namer_file = nm["file"] if nm is not None else None
     except BundleError:
         raise
     except (KeyError, TypeError, ValueError) as e:
@@ -138,6 +160,24 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         raise BundleError(
             f"{d}: classifier gives {p.shape[1:]} classes, manifest lists {len(classes)}"
         )
+    namer = None
+    if namer_file is not None:
+        partial_motors = {c.motors for c in classes if c.kind == "partial"}
+        if namer_file not in m["files"]:
+            raise BundleError(f"{mpath}: the namer's file {namer_file} has no sha256 under files")
+        if not namer_motors or any((k,) not in partial_motors for k in namer_motors):
+            raise BundleError(f"{mpath}: the namer's motors {namer_motors} are not partial classes")
+        namer = _session(d / namer_file, threads)  # any batch: it runs on a span, at events
+        try:
+            q = namer.run(None, {"x": probe})[0]
+        except Exception as ex:
+            raise BundleError(
+                f"{d}: the namer does not accept ({window}, {c}) windows: {ex}"
+            ) from None
+        if q.shape != (1, len(namer_motors)):
+            raise BundleError(
+                f"{d}: namer gives {q.shape[1:]} outputs, manifest lists {len(namer_motors)} motors"
+            )
     bundle = Bundle(
         d,
         m,
@@ -154,6 +194,8 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         classifier,
         fault_threshold,
         slow_threshold,
+        namer,
+        namer_motors,
     )
     try:
         bundle.decider()

@@ -11,7 +11,9 @@ for a moment, but does not fall back).
 
 The cause is the classifier's mean class probabilities over the latest windows; a partial loss's
 motor comes from the first windows of the evidence run that led to the trigger instead
-(``partial_span_s``), because the classifier names it right early and then drifts to others.
+(``partial_span_s``), because the classifier names it right early and then drifts to others:
+from the bundle's partial-loss namer over those windows when it has one (a network trained to
+name the motor only, consulted only then), else from the classifier's partial classes.
 
 The daemon, ``fdid replay`` and ``fdid eval`` all drive this same :class:`Decider`; they differ only
 in where scores and class probabilities come from (live ONNX calls or precomputed batches).
@@ -20,8 +22,9 @@ in where scores and class probabilities come from (live ONNX calls or precompute
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.special import logsumexp
@@ -62,10 +65,14 @@ class DecisionConfig:
 
 NORMAL, PENDING, ALERT = "normal", "pending", "alert"
 HISTORY_WINDOWS = 64  # the classifier's recent windows kept for a partial loss's motor
+Namer = Callable[[Sequence[Any]], np.ndarray]  # window handles → (B, motors) log-probabilities
 
 
 class Decider:
-    """Feed it one window at a time with :meth:`step`; it returns the events to send."""
+    """Feed it one window at a time with :meth:`step`; it returns the events to send.
+
+    ``namer`` (optional) names a partial loss's motor: given the handles of the span's windows
+    (whatever ``step`` was given as ``window``), their log-probabilities of ``namer_motors``."""
 
     def __init__(
         self,
@@ -74,6 +81,8 @@ class Decider:
         cfg: DecisionConfig,
         fault_threshold: float | None = None,
         slow_threshold: float | None = None,
+        namer: Namer | None = None,
+        namer_motors: tuple[int, ...] = (),
     ) -> None:
         self.threshold = float(threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
@@ -92,6 +101,11 @@ class Decider:
         if not cfg.partial_span_s >= 0:
             raise ValueError("partial_span_s must be ≥ 0")
         self._partials = [i for i, c in enumerate(classes) if c.kind == "partial"]
+        self._namer = namer
+        by_motors = {c.motors: c for c in classes if c.kind == "partial"}
+        if namer is not None and any((k,) not in by_motors for k in namer_motors):
+            raise ValueError("every motor the namer names needs its partial-loss class")
+        self._namer_classes = [by_motors[(k,)] for k in namer_motors] if namer else []
         self._score = 0.0  # the latest autoencoder score, reported in events
         self.reset()
 
@@ -107,16 +121,22 @@ class Decider:
         self._probs: deque[np.ndarray] = deque(maxlen=self.cfg.identify_windows)
         self._named: FaultClass | None = None
         self._alerted = False
-        # (window end, fault evidence, log-probabilities) of the latest classifier windows
-        self._history: deque[tuple[int, float, np.ndarray]] = deque(maxlen=HISTORY_WINDOWS)
+        # (window end, fault evidence, log-probabilities, window handle) of the latest windows
+        self._history: deque[tuple[int, float, np.ndarray, Any]] = deque(maxlen=HISTORY_WINDOWS)
+        self._named_span: tuple[tuple[int, int], FaultClass] | None = None  # the namer's verdict
 
     def step(
-        self, time_usec: int, score: float | None, classify: Callable[[], np.ndarray]
+        self,
+        time_usec: int,
+        score: float | None,
+        classify: Callable[[], np.ndarray],
+        window: Any = None,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
-        autoencoder skips, see ``detector_every``: its debounce then stands as it was), and a
+        autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
         function giving the classifier's log-probabilities for it (called every window when the
-        classifier is a trigger too, otherwise only from a trigger on)."""
+        classifier is a trigger too, otherwise only from a trigger on), and a handle on the
+        window for the namer (kept, never looked into, for the latest windows)."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -128,7 +148,7 @@ class Decider:
         if self.fault_threshold is not None:
             logp = np.asarray(classify(), np.float64)
             evidence = fault_evidence(logp, self._none)
-            self._history.append((time_usec, evidence, logp))
+            self._history.append((time_usec, evidence, logp, window))
             self._recent_cls.append((bool(evidence > self.fault_threshold), time_usec))
             fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.fault_debounce_n
             if self.slow_threshold is not None:
@@ -183,21 +203,28 @@ class Decider:
         run that led to the trigger: from the trigger's window back while the window before it
         had evidence above the classifier's lowest threshold (a trigger without such a run, the
         autoencoder's, starts the span at the trigger). None when the rule is off or the classifier
-        is not a trigger (it did not see the windows before)."""
+        is not a trigger (it did not see the windows before). With a namer (and the span's window
+        handles), the motor it finds most likely over the span, asked once per span."""
         span_usec = self.cfg.partial_span_s * 1e6
         low = self.slow_threshold if self.slow_threshold is not None else self.fault_threshold
         if not span_usec or low is None or not self._partials:
             return None
         hist = list(self._history)
-        times = [t for t, _, _ in hist]
+        times = [h[0] for h in hist]
         if self._trigger_usec not in times:
             return None
         k = times.index(self._trigger_usec)
         while k > 0 and hist[k - 1][1] > low:
             k -= 1
         end = min(now_usec, times[k] + span_usec)
-        span = [lp for t, _, lp in hist[k:] if t <= end]
-        p = np.mean(np.exp(np.asarray(span)[:, self._partials]), axis=0)
+        span = [h for h in hist[k:] if h[0] <= end]
+        if self._namer is not None and all(h[3] is not None for h in span):
+            key = (span[0][0], span[-1][0])
+            if self._named_span is None or self._named_span[0] != key:  # once per span
+                p = np.mean(np.exp(np.asarray(self._namer([h[3] for h in span]))), axis=0)
+                self._named_span = (key, self._namer_classes[int(np.argmax(p))])
+            return self._named_span[1]
+        p = np.mean(np.exp(np.asarray([h[2] for h in span])[:, self._partials]), axis=0)
         return self.classes[self._partials[int(np.argmax(p))]]
 
     def _event(self, kind, time_usec, score, fault_kind, cls, conf) -> Event:

@@ -120,4 +120,4 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        return self.decider.step(t_usec, score, classify)
+        return self.decider.step(t_usec, score, classify, x)  # x: for a partial loss's namer

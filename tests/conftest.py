@@ -181,6 +181,7 @@ dclnn: {lstm_units: 16, dense: 32, conv: {filters: [16, 16, 16]}}
 optim_autoenc: {epochs: 2, batch: 256}
 optim_dclnn: {epochs: 2, batch: 256}
 hard_negatives: {count: 40, epochs: 1}
+namer: {min_windows: 20, optim: {epochs: 1, batch: 256}}
 decision: {detector_every: 2}
 """
 

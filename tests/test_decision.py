@@ -247,14 +247,19 @@ def _evidence_probs(evidence: float, fault: str = "M4") -> np.ndarray:
     return out
 
 
-def _run_evidence(evidence: np.ndarray, slow: float | None, fault_at=lambda i: "M4", **cfg_kw):
-    """Windows of the given fault evidence for the class ``fault_at(i)`` (default M4)."""
+def _run_evidence(
+    evidence: np.ndarray, slow: float | None, fault_at=lambda i: "M4", namer=None, **cfg_kw
+):
+    """Windows of the given fault evidence for the class ``fault_at(i)`` (default M4); with a
+    ``namer`` (window indices → (B, 4) log-probabilities of motors 1-4), the window handles are
+    the indices."""
     cfg = DecisionConfig(**{**CFG.__dict__, "fault_debounce_n": 3, "fault_debounce_m": 3, **cfg_kw})
-    dec = Decider(THR, DEFAULT_CLASSES, cfg, fault_threshold=9.0, slow_threshold=slow)
+    motors = (1, 2, 3, 4) if namer else ()
+    dec = Decider(THR, DEFAULT_CLASSES, cfg, 9.0, slow, namer=namer, namer_motors=motors)
     events = []
     for i, ev in enumerate(evidence):
         probs = _evidence_probs(ev, fault_at(i))
-        for e in dec.step(T0 + i * STEP, 1.0, lambda p=probs: np.log(p)):
+        for e in dec.step(T0 + i * STEP, 1.0, lambda p=probs: np.log(p), i):
             events.append((i, e))
     return events
 
@@ -305,3 +310,32 @@ def test_a_partial_loss_is_named_from_the_first_windows_of_its_evidence_run():
     assert got[0] == (35, "fault", "prop_loss", (1,))
     with pytest.raises(ValueError, match="partial_span_s"):
         Decider(THR, DEFAULT_CLASSES, DecisionConfig(partial_span_s=-1.0))
+
+
+def test_a_namer_names_a_partial_loss_from_the_span_once():
+    # as above (the classifier: P3 then P1), but a namer that says motor 2 on the run's first
+    # windows and motor 4 on every later one: the alert names P2, asked about windows 30-31 once
+    ev = np.full(80, -3.0)
+    ev[30:] = 6.0
+    drift = lambda i: "P3" if i < 32 else "P1"  # noqa: E731
+    calls: list[list[int]] = []
+
+    def namer(handles):
+        calls.append(list(handles))
+        early, late = [0.05, 0.85, 0.05, 0.05], [0.1, 0.1, 0.1, 0.7]
+        return np.log([early if i < 32 else late for i in handles])
+
+    got = [(i, e.event, e.kind, e.motors) for i, e in _run_evidence(ev, 5.0, drift, namer)]
+    assert got[0] == (35, "fault", "partial", (2,))
+    assert all(m == (2,) for _, _, _, m in got if m)
+    assert calls == [[30, 31]]
+    # a propeller loss does not ask it; nor does a partial loss when the rule is off
+    calls.clear()
+    loss = lambda i: "P3" if i < 32 else "M1"  # noqa: E731
+    got = [(i, e.event, e.kind, e.motors) for i, e in _run_evidence(ev, 5.0, loss, namer)]
+    assert got[0] == (35, "fault", "prop_loss", (1,)) and calls == []
+    off = _run_evidence(ev, 5.0, drift, namer, partial_span_s=0.0)
+    assert off[0][1].motors == (1,) and calls == []
+    # the motors it names must be partial-loss classes
+    with pytest.raises(ValueError, match="namer"):
+        Decider(THR, DEFAULT_CLASSES, CFG, 9.0, 5.0, namer=namer, namer_motors=(1, 5))

@@ -77,3 +77,36 @@ def test_compare_catches_differences():
             nudged = [dict(exp[0], score=exp[0]["score"] * (1 + 1e-5)), *exp[1:]]
             assert compare(nudged, exp) == []  # within tolerance
     assert compare(exp + exp[:1], exp) if exp else compare([{}], exp)
+
+
+@pytest.mark.parametrize(
+    "expected", EXPECTED or [None], ids=[p.name.split(".")[0] for p in EXPECTED] or ["none"]
+)
+def test_eval_sees_the_golden_flights_as_replay_does(expected: Path | None, tmp_path: Path):
+    """``fdid eval``'s batched path (window indices as the namer's handles) gives the events that
+    ``fdid replay``'s streaming one (window arrays) committed: times, kinds and motors."""
+    if expected is None:
+        pytest.skip(NO_EXPECTED)
+    exp = json.loads(expected.read_text())
+    if not (MODELS / "manifest.json").is_file() or bundle_sha256(MODELS) != exp["bundle_sha256"]:
+        pytest.skip(f"{MODELS} is not the bundle {expected.name} was made with")
+    from fdid.bundle import load_bundle
+    from fdid.dataset import load_campaign
+    from fdid.evaluation.flights import evaluate_flight
+
+    tlog = expected.parent / exp["tlog"]
+    for f in (tlog, tlog.with_suffix(".json")):
+        (tmp_path / f.name).write_bytes(f.read_bytes())  # its decode cache goes there
+    bundle = load_bundle(MODELS)
+    (flight,) = load_campaign(tmp_path, bundle.rate_hz, "auto", workers=1, progress=False)
+    got = evaluate_flight(bundle, flight).events
+    # the same events, kinds and motors; times within a stride (eval's windows start at the
+    # recording's first sample, the daemon's at its first sample after it resampled, 0-1 grid
+    # step apart)
+    key = ("event", "kind", "motors")
+    assert [(e.event, e.kind, list(e.motors)) for e in got] == [
+        tuple(e[k] for k in key) for e in exp["events"]
+    ]
+    stride_usec = bundle.stride / bundle.rate_hz * 1e6
+    for g, w in zip(got, exp["events"], strict=True):
+        assert abs(g.time_usec - w["time_usec"]) <= stride_usec

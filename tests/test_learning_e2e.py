@@ -55,6 +55,12 @@ def test_bundle_manifest_and_parity(tiny_bundle: Path) -> None:
     assert b.scores(x).shape == (7,)
     p = b.probabilities(x)
     assert p.shape == (7, 20) and np.allclose(p.sum(axis=1), 1.0, atol=1e-5)
+    # the partial-loss namer: its own file, sha256 and parity; four motors
+    assert m["namer"]["file"] == "namer.onnx" and "namer.onnx" in m["files"]
+    assert m["namer"]["motors"] == [1, 2, 3, 4] and "namer" in m["parity_max_abs_diff"]
+    q = np.exp(b.namer_log_probabilities(x))
+    assert q.shape == (7, 4) and np.allclose(q.sum(axis=1), 1.0, atol=1e-5)
+    assert load_bundle(tiny_bundle, batch=1).namer_log_probabilities(x).shape == (7, 4)
 
 
 def test_corrupt_bundle_is_refused(tiny_bundle: Path, tmp_path: Path) -> None:
@@ -80,6 +86,16 @@ def test_corrupt_bundle_is_refused(tiny_bundle: Path, tmp_path: Path) -> None:
         load_bundle(bad)
     with pytest.raises(BundleError, match="no model bundle"):
         load_bundle(tmp_path / "nowhere")
+    m["decision"]["detector_every"] = 2
+    m["namer"]["motors"] = [1, 2, 3, 5]  # a motor without its partial-loss class
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="namer"):
+        load_bundle(bad)
+    m["namer"]["motors"] = [1, 2, 3, 4]
+    del m["files"]["namer.onnx"]  # a namer whose file is not checked
+    (bad / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="sha256"):
+        load_bundle(bad)
     # the daemon's sessions take one window at a time (a fixed batch of 1), eval's any batch
     b1, bn = load_bundle(tiny_bundle, batch=1), load_bundle(tiny_bundle)
     x = np.zeros((3, b1.window, len(b1.channels)), np.float32)
@@ -105,9 +121,9 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     streamed: dict[int, float] = {}
     orig = pipe.decider.step
 
-    def spy(t_usec, score, classify):
+    def spy(t_usec, score, classify, window=None):
         streamed[t_usec] = score
-        return orig(t_usec, score, classify)
+        return orig(t_usec, score, classify, window)
 
     pipe.decider.step = spy
     for t, v in zip(series.time_usec, series.values, strict=True):
@@ -219,6 +235,42 @@ def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_th
         assert a[f"{key}_choice"]["alarms_at_threshold"] == 0
         assert b[key] >= a[key]
     assert "seed=4343" in b["meta"]["data"]
+    assert a["namer"]["history"] == b["namer"]["history"]
+
+
+def test_namer_data_trains_only_the_namer(
+    tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path
+) -> None:
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    extra = tmp_path / "partial"  # partial losses for the namer alone
+    run_campaign(
+        CampaignSpec(flights=4, seed=4344, duration_s=8.0, kinds=("partial",)),
+        extra,
+        workers=2,
+        progress=False,
+    )
+    recipe = tiny_checkpoint.parent / "recipe.yaml"
+    out = tmp_path / "namer"
+    args = ["train", "--data", str(tiny_campaign), "--out", str(out), "--config", str(recipe)]
+    assert main([*args, "--workers", "1", "--namer-data", str(extra)]) == 0
+    a = json.loads((tiny_checkpoint / "state.json").read_text())
+    b = json.loads((out / "state.json").read_text())
+    # the detector, the classifier and the thresholds as without it, seed for seed
+    assert a["mahalanobis_mean"] == b["mahalanobis_mean"]
+    assert a["history"]["dclnn"] == [
+        {**r, "seconds": a["history"]["dclnn"][i]["seconds"]}
+        for i, r in enumerate(b["history"]["dclnn"])
+    ]
+    for key in ("threshold", "fault_threshold", "slow_threshold"):
+        assert a[key] == b[key]
+    # the namer trained on more windows, the new flights split between its train and validation
+    assert b["namer"]["windows"][0] + b["namer"]["windows"][1] > sum(a["namer"]["windows"])
+    new = {n for n in b["flights"]["namer_train"] + b["flights"]["namer_validation"]}
+    assert len(new) == 4 and all(n.startswith("seed=4344/") for n in new)
+    assert not set(b["flights"]["namer_train"]) & set(b["flights"]["namer_validation"])
+    assert "seed=4344" in b["meta"]["data"]
+    assert a["namer"]["history"] != b["namer"]["history"]
 
 
 def test_a_second_hard_negative_round_trains_on_after_the_first(

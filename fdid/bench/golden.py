@@ -1,5 +1,5 @@
-"""The golden replay's data (``tests/data/golden/``): a short tlog recorded by our simulator and the
-alerts ``fdid replay --json`` gives for it with the shipped bundle.
+"""The golden replay's data (``tests/data/golden/``): short tlogs recorded by our simulator and the
+alerts ``fdid replay --json`` gives for them with the shipped bundle.
 
     python -m fdid.bench.golden            # regenerate NAME.expected.json with models/
     python -m fdid.bench.golden --record   # re-record the tlog first (then regenerate)
@@ -26,6 +26,11 @@ GOLDEN_DIR = REPO / "tests" / "data" / "golden"
 FLIGHTS: dict[str, list[str]] = {
     "prop_loss_m13": [
         "--fault", "1+3", "--at", "3", "--duration", "4.5", "--seed", "21",
+        "--mission", "hover", "--wind", "2",
+    ],
+    # a strong partial loss: its motor comes from the first windows of the evidence run
+    "partial_p3": [
+        "--partial", "3:0.25", "--at", "3", "--duration", "4.5", "--seed", "21",
         "--mission", "hover", "--wind", "2",
     ],
 }  # fmt: skip

@@ -78,17 +78,21 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         if spans is not None
         else np.zeros(len(t), np.int64)
     )
-    decider = bundle.decider()
+
+    def new_decider():  # the namer's window handles are indices into xn
+        return bundle.decider(lambda idx: xn[np.asarray(idx, np.int64)])
+
+    decider = new_decider()
     every = bundle.decision.detector_every  # the daemon's autoencoder skips the others
     events: list[Event] = []
     episodes: list[Event] = []  # the alerts a user sees as new: the first of each episode
     current, k, open_ = -1, 0, False  # the span in force, windows since it began, an alert open
     for i in range(len(scores)):
         if span_of[i] >= 0 and span_of[i] != current:  # took off: the daemon starts afresh
-            current, k, open_, decider = int(span_of[i]), 0, False, bundle.decider()
+            current, k, open_, decider = int(span_of[i]), 0, False, new_decider()
         s = float(scores[i]) if k % every == 0 else None
         k += 1
-        step = decider.step(int(t[i]), s, lambda i=i: logp[i])
+        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i)
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
         for e in step:

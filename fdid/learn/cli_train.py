@@ -38,6 +38,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="campaign of normal flights used only to choose the thresholds (more flight-hours "
         "place them for a low false-alarm rate; the networks do not change)",
     )
+    p.add_argument(
+        "--namer-data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="campaign whose faulty flights train only the partial-loss namer (split by flight "
+        "for its validation); the detector, the classifier and the thresholds do not change",
+    )
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
@@ -58,17 +66,18 @@ def run(args: argparse.Namespace) -> int:
         ]
 
     flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
+    namer_only = load(args.namer_data)
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
         len(flights),
         len(args.data),
         time.monotonic() - t0,
     )
-    result = train(flights, cfg, val_only, thr_only)
+    result = train(flights, cfg, val_only, thr_only, namer_only)
     out = Path(args.out)
     meta = {
         "command": args.command_line,
-        "data": sorted({f.campaign for f in flights + val_only + thr_only}),
+        "data": sorted({f.campaign for f in flights + val_only + thr_only + namer_only}),
         "train_seconds": round(time.monotonic() - t0, 1),
     }
     save_checkpoint(result, cfg, out, meta)

@@ -61,6 +61,21 @@ class OptimConfig:
 
 
 @dataclass(frozen=True)
+class NamerConfig:
+    """The partial-loss namer: a DCLNN of the classifier's sizes with four outputs, the motor,
+    trained on the windows after onset of partial losses (no milder than
+    ``data.partial_max_factor``) and, with ``singles``, of single-motor propeller losses. The
+    daemon consults it only when it names a partial loss, over the first windows of the evidence
+    run (``decision.partial_span_s``); docs/learning_experiments.md §13."""
+
+    enabled: bool = True
+    after_s: float = 1.0  # its windows end from onset + 20 ms to onset + this
+    singles: bool = True
+    min_windows: int = 200  # fewer training windows than this: no namer (with a warning)
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     seed: int = 0
     threads: int = 2
@@ -70,6 +85,7 @@ class TrainConfig:
     optim_autoenc: OptimConfig = field(default_factory=OptimConfig)
     optim_dclnn: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
     hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
+    namer: NamerConfig = field(default_factory=NamerConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
 
     def as_dict(self) -> dict[str, Any]:
@@ -140,6 +156,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(
             "hard_negatives: need count ≥ 0, rounds ≥ 1, repeats ≥ 1, stride ≥ 1, epochs ≥ 0"
         )
+    if not cfg.namer.after_s > 0 or cfg.namer.min_windows < 1:
+        raise ConfigError("namer: need after_s > 0 and min_windows ≥ 1")
     if not 0 < cfg.data.rate_hz <= 1000:
         raise ConfigError("data.rate_hz must be in (0, 1000]")
     if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:
@@ -160,6 +178,7 @@ __all__ = [
     "DataConfig",
     "DecisionConfig",
     "HardNegativeConfig",
+    "NamerConfig",
     "OptimConfig",
     "TrainConfig",
     "load_config",

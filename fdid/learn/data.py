@@ -3,6 +3,7 @@ windows for the classifier. Splits are by flight; window labels follow vehicle t
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,3 +120,32 @@ def emphasise_early(cs: ClassifierSet, early_s: float, repeats: int) -> Classifi
         np.concatenate([cs.y] + [cs.y[early]] * repeats),
         np.concatenate([cs.delay_s] + [cs.delay_s[early]] * repeats),
     )
+
+
+def namer_windows(
+    flights: list[FlightData], cfg: DataConfig, after_s: float, singles: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """The partial-loss namer's set: (N, W, C) raw windows ending from onset + 20 ms to onset +
+    ``after_s`` of partial losses (no milder than ``cfg.partial_max_factor``) and, with
+    ``singles``, of single-motor propeller losses; (N,) the motor, 0 for motor 1 … 3 for 4."""
+    motor_of = _namer_motor(singles)
+    dc = dataclasses.replace(cfg, classify_after_s=after_s, none_share=0.0)
+    keep = namer_flights(flights, singles)
+    s = classifier_windows(keep, dc, np.random.default_rng(0))  # no "none" windows: no draws
+    y = np.array([motor_of[int(v)] for v in s.y], np.int64)
+    return s.x, y
+
+
+def namer_flights(flights: list[FlightData], singles: bool) -> list[FlightData]:
+    """The flights whose fault the namer learns: partial losses (and single-motor losses)."""
+    motor_of = _namer_motor(singles)
+    return [f for f in flights if DEFAULT_CLASSES.index(f.fault_class) in motor_of]
+
+
+def _namer_motor(singles: bool) -> dict[int, int]:
+    """Class index → the namer's output (motor - 1) for the classes it learns."""
+    return {
+        k: c.motors[0] - 1
+        for k, c in enumerate(DEFAULT_CLASSES)
+        if c.kind == "partial" or (singles and c.kind == "prop_loss" and len(c.motors) == 1)
+    }

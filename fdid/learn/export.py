@@ -1,9 +1,12 @@
 """Checkpoint → model bundle: ``detector.onnx`` (normalised window → error vector),
-``classifier.onnx`` (normalised window → class log-probabilities) and ``manifest.json``. Export
-checks torch against ONNX Runtime on 100 windows and refuses a bundle that differs by > 1e-4."""
+``classifier.onnx`` (normalised window → class log-probabilities), ``namer.onnx`` when the
+checkpoint has the partial-loss namer (normalised window → motor log-probabilities) and
+``manifest.json``. Export checks torch against ONNX Runtime on 100 windows and refuses a bundle
+that differs by > 1e-4."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import warnings
@@ -13,7 +16,7 @@ import numpy as np
 import torch
 
 from fdid import __version__
-from fdid.bundle import CLASSIFIER, DETECTOR, FORMAT, MANIFEST, sha256_file
+from fdid.bundle import CLASSIFIER, DETECTOR, FORMAT, MANIFEST, NAMER, sha256_file
 from fdid.errors import BundleError, DataError
 from fdid.learn.config import TrainConfig, from_dict
 from fdid.learn.models import AutoEnc, Dclnn, ErrorHead, ProbHead
@@ -36,6 +39,19 @@ def load_checkpoint(ckpt: Path) -> tuple[TrainConfig, dict, AutoEnc, Dclnn, np.n
     except (OSError, json.JSONDecodeError, KeyError, RuntimeError) as e:
         raise DataError(f"{ckpt}: not a complete fdid checkpoint ({e})") from None
     return cfg, state, ae.eval(), net.eval(), parity
+
+
+def load_namer(ckpt: Path, cfg: TrainConfig) -> Dclnn | None:
+    """The checkpoint's partial-loss namer, or None when it has none."""
+    path = ckpt / "namer.pt"
+    if not path.is_file():
+        return None
+    namer = Dclnn(dataclasses.replace(cfg.dclnn, n_classes=4))
+    try:
+        namer.load_state_dict(torch.load(path, weights_only=True))
+    except (OSError, RuntimeError) as e:
+        raise DataError(f"{path}: not this checkpoint's namer ({e})") from None
+    return namer.eval()
 
 
 def _onnx(module: torch.nn.Module, window: int, channels: int, out: Path, name: str) -> None:
@@ -70,6 +86,11 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
         "detector": _parity(ErrorHead(ae).eval(), out / DETECTOR, parity),
         "classifier": _parity(ProbHead(net).eval(), out / CLASSIFIER, parity),
     }
+    namer = load_namer(ckpt, cfg)
+    (out / NAMER).unlink(missing_ok=True)  # not a file of this bundle unless exported below
+    if namer is not None:
+        _onnx(ProbHead(namer).eval(), dc.window, c, out / NAMER, "log_probabilities")
+        diffs["namer"] = _parity(ProbHead(namer).eval(), out / NAMER, parity)
     for name, diff in diffs.items():
         log.info(
             "parity %s: max |torch - onnxruntime| = %.2e over %d windows", name, diff, len(parity)
@@ -114,6 +135,7 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "slow_threshold": state.get("slow_threshold"),
             "slow_threshold_choice": state.get("slow_threshold_choice"),
         },
+        **({"namer": _namer_entry(namer, state)} if namer is not None else {}),
         "training": {
             "seed": cfg.seed,
             "data": meta.get("data", []),
@@ -123,7 +145,23 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "torch": torch.__version__,
         },
         "parity_max_abs_diff": diffs,
-        "files": {DETECTOR: sha256_file(out / DETECTOR), CLASSIFIER: sha256_file(out / CLASSIFIER)},
+        "files": {
+            name: sha256_file(out / name)
+            for name in (DETECTOR, CLASSIFIER, *((NAMER,) if namer is not None else ()))
+        },
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
     return manifest
+
+
+def _namer_entry(namer: Dclnn, state: dict) -> dict:
+    info = state.get("namer", {})
+    return {
+        "file": NAMER,
+        "model": "DCLNN",
+        "config": namer.cfg.as_dict(),
+        "motors": info.get("motors", [1, 2, 3, 4]),
+        "windows": info.get("windows"),
+        "use": "names a partial loss's motor from the mean of its probabilities over the first "
+        "decision.partial_span_s of the evidence run that led to the trigger",
+    }

@@ -3,6 +3,7 @@ validation normal flights. Deterministic for a seed (fixed threads, seeded permu
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -21,6 +22,8 @@ from fdid.learn.config import OptimConfig, TrainConfig
 from fdid.learn.data import (
     classifier_windows,
     emphasise_early,
+    namer_flights,
+    namer_windows,
     normal_windows,
     threshold_windows,
 )
@@ -186,6 +189,62 @@ class TrainResult:
     dclnn: Dclnn
     state: dict
     parity_windows: np.ndarray  # (100, W, C) normalised validation windows for export checks
+    namer: Dclnn | None = None  # the partial-loss namer (motor 1..4), when trained
+
+
+def _accuracy(out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return (out.argmax(dim=1) == y).float().mean()
+
+
+def train_namer(
+    train_f: list[FlightData],
+    val_f: list[FlightData],
+    norm: Normaliser,
+    cfg: TrainConfig,
+) -> tuple[Dclnn | None, dict]:
+    """The partial-loss namer on the training flights' partial (and single-motor) losses,
+    early-stopped on the validation flights'; (None, why) when there are too few windows. Its
+    own torch seed, so that it leaves the two other networks as they would be without it."""
+    nc = cfg.namer
+    xt, yt = namer_windows(train_f, cfg.data, nc.after_s, nc.singles)
+    xv, yv = namer_windows(val_f, cfg.data, nc.after_s, nc.singles)
+    if not len(yv) and len(yt):  # no partial or single-motor loss among the validation flights
+        log.warning("namer: no validation windows; holding out some of its training flights")
+        own = namer_flights(train_f, nc.singles)
+        order = np.random.default_rng(cfg.seed + 5).permutation(len(own))
+        n_held = max(1, round(cfg.data.val_fraction * len(own))) if len(own) > 1 else 0
+        keep = [own[i] for i in sorted(order[n_held:])]
+        held = [own[i] for i in sorted(order[:n_held])]
+        xt, yt = namer_windows(keep, cfg.data, nc.after_s, nc.singles)
+        xv, yv = namer_windows(held, cfg.data, nc.after_s, nc.singles)
+    counts = np.bincount(yt, minlength=4)
+    info: dict[str, Any] = {"motors": [1, 2, 3, 4], "windows": [len(yt), len(yv)]}
+    if len(yt) < nc.min_windows or not len(yv):
+        log.warning(
+            "namer: %d training and %d validation windows (need %d and 1): no namer; partial "
+            "losses are named by the classifier",
+            len(yt),
+            len(yv),
+            nc.min_windows,
+        )
+        return None, {**info, "skipped": True}
+    log.info("namer: %d training windows, %d validation; per motor %s", len(yt), len(yv), counts)
+    torch.manual_seed(cfg.seed)
+    namer = Dclnn(dataclasses.replace(cfg.dclnn, n_classes=4))
+    weights = torch.tensor(len(yt) / (4 * np.maximum(1, counts)), dtype=torch.float32)
+    info["history"] = _fit(
+        "namer",
+        namer,
+        nn.CrossEntropyLoss(weight=weights),
+        torch.from_numpy(norm.apply(xt)),
+        torch.from_numpy(yt),
+        torch.from_numpy(norm.apply(xv)),
+        torch.from_numpy(yv),
+        nc.optim,
+        cfg.seed + 5,
+        metric=_accuracy,
+    )
+    return namer, info
 
 
 def choose_thresholds(
@@ -243,11 +302,14 @@ def train(
     cfg: TrainConfig,
     val_only: list[FlightData] | None = None,
     threshold_only: list[FlightData] | None = None,
+    namer_only: list[FlightData] | None = None,
 ) -> TrainResult:
     """Both networks, the Mahalanobis model and the thresholds, from campaign flights;
     ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only,
     ``threshold_only`` flights (normal flights) only to choose the thresholds: more hours there
-    place the thresholds for a low false-alarm rate without changing the networks."""
+    place the thresholds for a low false-alarm rate without changing the networks;
+    ``namer_only`` flights (faulty flights, split by flight as well) only for the partial-loss
+    namer, trained last (``cfg.namer``)."""
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
@@ -285,9 +347,6 @@ def train(
     weights = torch.tensor(_class_weights(counts, dc.none_weight), dtype=torch.float32)
     net = Dclnn(cfg.dclnn)
 
-    def accuracy(out: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return (out.argmax(dim=1) == y).float().mean()
-
     cl_hist = _fit(
         "dclnn",
         net,
@@ -298,7 +357,7 @@ def train(
         torch.from_numpy(cv.y),
         cfg.optim_dclnn,
         cfg.seed + 1,
-        metric=accuracy,
+        metric=_accuracy,
     )
     hn = cfg.hard_negatives
     mined: list[np.ndarray] = []
@@ -325,11 +384,16 @@ def train(
                 patience=hn.epochs,
             ),
             cfg.seed + 2 + r,
-            metric=accuracy,
+            metric=_accuracy,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
     per_flight, hours = threshold_windows(val_f + list(threshold_only or []), dc, dc.stride)
     thresholds = choose_thresholds(ae, maha, norm, net, per_flight, hours, cfg)
+    # --- the partial-loss namer, last: the networks above are as they would be without it -----
+    namer, namer_info = None, {}
+    namer_train, namer_val = split_flights(list(namer_only or []), dc.val_fraction, cfg.seed)
+    if cfg.namer.enabled:
+        namer, namer_info = train_namer(train_f + namer_train, val_f + namer_val, norm, cfg)
     state = {
         "normalisation": norm.as_dict(),
         "mahalanobis_mean": maha.mean_.tolist(),
@@ -337,14 +401,17 @@ def train(
         **thresholds,
         "classes": [c.name for c in DEFAULT_CLASSES],
         "history": {"autoenc": ae_hist, "dclnn": cl_hist},
+        "namer": namer_info,
         "flights": {
             "train": sorted(f"{f.campaign}/{f.name}" for f in train_f),
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
             "threshold": sorted(f"{f.campaign}/{f.name}" for f in threshold_only or []),
+            "namer_train": sorted(f"{f.campaign}/{f.name}" for f in namer_train),
+            "namer_validation": sorted(f"{f.campaign}/{f.name}" for f in namer_val),
         },
     }
     pick = rng.choice(len(xv), size=min(100, len(xv)), replace=False)
-    return TrainResult(ae, net, state, norm.apply(xv[np.sort(pick)]))
+    return TrainResult(ae, net, state, norm.apply(xv[np.sort(pick)]), namer)
 
 
 def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict) -> None:
@@ -355,4 +422,7 @@ def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict
     (out / "state.json").write_text(json.dumps({**result.state, "meta": meta}, indent=1))
     torch.save(result.autoenc.state_dict(), out / "autoenc.pt")
     torch.save(result.dclnn.state_dict(), out / "dclnn.pt")
+    (out / "namer.pt").unlink(missing_ok=True)  # a namer from an earlier run is not this one's
+    if result.namer is not None:
+        torch.save(result.namer.state_dict(), out / "namer.pt")
     np.save(out / "parity_windows.npy", result.parity_windows)
