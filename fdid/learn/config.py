@@ -72,7 +72,8 @@ class NamerConfig:
     after_s: float = 1.0  # its windows end from onset + 20 ms to onset + this
     singles: bool = True
     min_windows: int = 200  # fewer training windows than this: no namer (with a warning)
-    optim: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
+    # validation accuracy peaks within a few epochs, then it overfits: stop two epochs after
+    optim: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15, patience=2))
 
 
 @dataclass(frozen=True)
