@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup test test-fast lint format demo bench models evaluate clean
+.PHONY: setup bytecode test test-fast lint format demo bench models evaluate clean
 
 setup: $(STAMP)
 
@@ -12,6 +12,12 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -e '.[sim,train,dev]'
 	touch $@
+
+# Bytecode for the editable sources, as an installed daemon has it (README): without it every start
+# compiles the 1.8 MB generated dialect, which costs ~70 MB of peak RSS and ~0.4 s to READY
+# (and an environment may set PYTHONDONTWRITEBYTECODE). Incremental: only changed files.
+bytecode: setup
+	$(BIN)/python -m compileall -q fdid firmware_sim
 
 test: setup
 	$(BIN)/python -m pytest -q
@@ -27,12 +33,12 @@ format: setup
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-demo: setup
+demo: bytecode
 	$(BIN)/firmware-sim demo
 
 # The daemon's numbers end to end (docs/demo_bench.md): about 7 minutes; the table on stdout,
 # everything in build/bench.json
-bench: setup
+bench: bytecode
 	$(BIN)/python -m fdid.bench --out build/bench.json
 
 # The shipped bundle in models/: the default campaign, the default recipe, export (see
