@@ -204,7 +204,9 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
     return bundle
 
 
-def _session(path: Path, threads: int, batch: int | None = None) -> Any:
+def session_options(threads: int, batch: int | None = None) -> Any:
+    """ONNX Runtime options as the daemon uses them: ``threads`` intra-op threads, sequential,
+    no spinning; ``batch`` fixes the free batch dimension."""
     import onnxruntime as ort
 
     so = ort.SessionOptions()
@@ -218,6 +220,13 @@ def _session(path: Path, threads: int, batch: int | None = None) -> Any:
     so.log_severity_level = 3
     if batch is not None:
         so.add_free_dimension_override_by_name("batch", batch)
+    return so
+
+
+def _session(path: Path, threads: int, batch: int | None = None) -> Any:
+    import onnxruntime as ort
+
+    so = session_options(threads, batch)
     try:
         return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
     except Exception as e:

@@ -337,8 +337,9 @@ def test_hard_negatives_are_the_most_fault_like_normal_windows(tiny_campaign: Pa
     from fdid.decision import fault_evidence_batch
     from fdid.learn.config import HardNegativeConfig, TrainConfig, consistent
     from fdid.learn.data import normal_windows
+    from fdid.learn.infer import OrtScorer
     from fdid.learn.models import Dclnn
-    from fdid.learn.train import _hard_negatives, _log_probs
+    from fdid.learn.train import _hard_negatives
     from fdid.windows import Normaliser
 
     torch.manual_seed(0)
@@ -351,8 +352,9 @@ def test_hard_negatives_are_the_most_fault_like_normal_windows(tiny_campaign: Pa
     norm = Normaliser.fit(allx)
     hx = _hard_negatives(net, norm, flights, cfg)
     assert hx.shape == (7, 25, 6)
-    e_all = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(allx)), 0))[::-1]
-    e_hard = np.sort(fault_evidence_batch(_log_probs(net, norm.apply(hx)), 0))[::-1]
+    log_probs = OrtScorer(net, 1)
+    e_all = np.sort(fault_evidence_batch(log_probs(norm.apply(allx)), 0))[::-1]
+    e_hard = np.sort(fault_evidence_batch(log_probs(norm.apply(hx)), 0))[::-1]
     assert np.allclose(e_hard, e_all[:7], atol=1e-5)
 
 

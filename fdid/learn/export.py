@@ -54,7 +54,8 @@ def load_namer(ckpt: Path, cfg: TrainConfig) -> Dclnn | None:
     return namer.eval()
 
 
-def _onnx(module: torch.nn.Module, window: int, channels: int, out: Path, name: str) -> None:
+def to_onnx(module: torch.nn.Module, window: int, channels: int, out: Path, name: str) -> None:
+    """``module`` as an ONNX graph, input ``x`` (batch, window, channels) → output ``name``."""
     x = torch.zeros(1, window, channels)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy exporter warns about batch_first LSTMs
@@ -80,8 +81,8 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
     out.mkdir(parents=True, exist_ok=True)
     dc = cfg.data
     c = cfg.autoenc.channels
-    _onnx(ErrorHead(ae).eval(), dc.window, c, out / DETECTOR, "errors")
-    _onnx(ProbHead(net).eval(), dc.window, c, out / CLASSIFIER, "log_probabilities")
+    to_onnx(ErrorHead(ae).eval(), dc.window, c, out / DETECTOR, "errors")
+    to_onnx(ProbHead(net).eval(), dc.window, c, out / CLASSIFIER, "log_probabilities")
     diffs = {
         "detector": _parity(ErrorHead(ae).eval(), out / DETECTOR, parity),
         "classifier": _parity(ProbHead(net).eval(), out / CLASSIFIER, parity),
@@ -89,7 +90,7 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
     namer = load_namer(ckpt, cfg)
     (out / NAMER).unlink(missing_ok=True)  # not a file of this bundle unless exported below
     if namer is not None:
-        _onnx(ProbHead(namer).eval(), dc.window, c, out / NAMER, "log_probabilities")
+        to_onnx(ProbHead(namer).eval(), dc.window, c, out / NAMER, "log_probabilities")
         diffs["namer"] = _parity(ProbHead(namer).eval(), out / NAMER, parity)
     for name, diff in diffs.items():
         log.info(

@@ -27,6 +27,7 @@ from fdid.learn.data import (
     normal_windows,
     threshold_windows,
 )
+from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, ThresholdChoice, debounced, select_threshold
 from fdid.windows import Normaliser, channel_indices
@@ -128,14 +129,6 @@ def _fit(
     return history
 
 
-def _errors(ae: AutoEnc, x: np.ndarray) -> np.ndarray:
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(x), 4096):
-            out.append(ae.error_vector(torch.from_numpy(x[i : i + 4096])).numpy())
-    return np.concatenate(out) if out else np.zeros((0, 2 * ae.cfg.channels))
-
-
 def _class_weights(counts: np.ndarray, none_weight: float) -> np.ndarray:
     """Per-class loss weights: "no fault" (class 0) carries ``none_weight`` of the total, the
     fault classes share the rest equally; as a detector the classifier must be sure of normal."""
@@ -148,25 +141,18 @@ def _class_weights(counts: np.ndarray, none_weight: float) -> np.ndarray:
     return w
 
 
-def _log_probs(net: Dclnn, x: np.ndarray) -> np.ndarray:
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(x), 4096):
-            out.append(torch.log_softmax(net(torch.from_numpy(x[i : i + 4096])), dim=1).numpy())
-    return np.concatenate(out) if out else np.zeros((0, net.cfg.n_classes), np.float32)
-
-
 def _hard_negatives(
     net: Dclnn, norm: Normaliser, flights: list[FlightData], cfg: TrainConfig
 ) -> np.ndarray:
     """(K, W, C) raw training normal windows with the highest fault evidence."""
     hn = cfg.hard_negatives
+    log_probs = OrtScorer(net, cfg.threads)
     best_x: list[np.ndarray] = []
     best_e: list[np.ndarray] = []
     for x in normal_windows(flights, cfg.data, hn.stride)[1]:  # scored flight by flight
         if not len(x):
             continue
-        e = fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE)
+        e = fault_evidence_batch(log_probs(norm.apply(x)), NONE)
         top = np.argsort(e)[::-1][: hn.count]
         best_x.append(x[top])
         best_e.append(e[top])
@@ -278,13 +264,15 @@ def choose_thresholds(
         )
         return c
 
-    scores = [maha.score(_errors(ae, norm.apply(x[:: d.detector_every]))) for x in flights]
+    t0 = time.monotonic()
+    errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
+    scores = [maha.score(errors(norm.apply(x[:: d.detector_every]))) for x in flights]
     ae_choice = choose("detector", [debounced(s, d.debounce_n, d.debounce_m) for s in scores])
     out: dict[str, Any] = {"threshold": ae_choice.threshold, "threshold_choice": ae_choice.__dict__}
     for key in ("fault_threshold", "slow_threshold"):
         out[key], out[f"{key}_choice"] = None, None
     if d.classifier_trigger:
-        ev = [fault_evidence_batch(_log_probs(net, norm.apply(x)), NONE) for x in flights]
+        ev = [fault_evidence_batch(log_probs(norm.apply(x)), NONE) for x in flights]
         fast = choose(
             "classifier trigger", [debounced(e, d.fault_debounce_n, d.fault_debounce_m) for e in ev]
         )
@@ -294,6 +282,8 @@ def choose_thresholds(
                 "slow trigger", [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in ev]
             )
             out["slow_threshold"], out["slow_threshold_choice"] = sl.threshold, sl.__dict__
+    n = sum(len(x) for x in flights)
+    log.info("thresholds: %d validation windows scored in %.0f s", n, time.monotonic() - t0)
     return out
 
 
@@ -333,7 +323,7 @@ def train(
     log.info("detector: %d training and %d validation normal windows", len(xn), len(xv))
     ae = AutoEnc(cfg.autoenc)
     ae_hist = _fit("autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.seed)
-    maha = Mahalanobis().fit(_errors(ae, xn_t.numpy()))
+    maha = Mahalanobis().fit(OrtScorer(ae, cfg.threads)(xn_t.numpy()))
     # --- classifier --------------------------------------------------------------------------
     ct = emphasise_early(classifier_windows(train_f, dc, rng), dc.early_s, dc.early_repeats)
     cv = classifier_windows(val_f, dc, rng)
