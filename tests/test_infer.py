@@ -29,8 +29,9 @@ def test_scorer_matches_torch_across_batches(which: int) -> None:
         want = head.eval()(torch.from_numpy(x)).numpy()
     assert got.shape == want.shape == (37, 12 if which == 0 else 20)
     assert np.max(np.abs(got - want)) < 1e-4
-    # batching does not change a window's score
-    assert np.array_equal(got[:8], OrtScorer(net, threads=1, batch=8)(x[:8]))
+    # neither batching nor scoring batches in parallel changes a window's score
+    assert np.array_equal(got, OrtScorer(net, threads=2, batch=8)(x))
+    assert np.array_equal(got[:8], OrtScorer(net, threads=1, batch=37)(x[:8]))
 
 
 def test_scorer_of_no_windows_has_the_output_width() -> None:

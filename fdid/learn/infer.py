@@ -1,11 +1,13 @@
 """Training's own scoring (the Mahalanobis fit, hard negatives, thresholds) with ONNX Runtime:
-the network exported to ONNX in memory and run as the daemon runs it. On this machine's CPU that
-is about five times faster than torch's LSTMs, and the scores that place the thresholds are the
-daemon's own (torch and ONNX Runtime differ by ~1e-5)."""
+the network exported to ONNX and run as the daemon runs it, on as many batches at once as training
+has threads. On the 2-core development machine that scores a window in ~95 µs against torch's
+~195 µs, and the scores that place the thresholds are the daemon's own (its session options;
+the classifier's bit for bit, the detector's batched to ~1e-6; torch differs by ~1e-5)."""
 
 from __future__ import annotations
 
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +21,7 @@ class OrtScorer:
     """A fixed network as a function of (N, window, C) normalised windows → (N, K) outputs:
     an autoencoder gives its error vectors, a DCLNN its class log-probabilities."""
 
-    def __init__(self, net: AutoEnc | Dclnn, threads: int, batch: int = 4096) -> None:
+    def __init__(self, net: AutoEnc | Dclnn, threads: int, batch: int = 1024) -> None:
         import onnxruntime as ort
 
         cfg = net.cfg
@@ -32,15 +34,23 @@ class OrtScorer:
             to_onnx(head.eval(), cfg.window, cfg.channels, path, "y")
             model = path.read_bytes()
         net.train(was_training)
+        # one single-threaded session run on ``threads`` batches at once: a third faster here
+        # than one session with that many threads, and the same numbers as the daemon's session
         self._session = ort.InferenceSession(
-            model, session_options(threads), providers=["CPUExecutionProvider"]
+            model, session_options(1), providers=["CPUExecutionProvider"]
         )
+        self._workers = max(1, threads)
         self._batch = batch
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, np.float32)
-        out = [
-            self._session.run(None, {"x": x[i : i + self._batch]})[0]
-            for i in range(0, len(x), self._batch)
-        ]
-        return np.concatenate(out) if out else np.zeros((0, self.outputs), np.float32)
+        chunks = [x[i : i + self._batch] for i in range(0, len(x), self._batch)]
+        if not chunks:
+            return np.zeros((0, self.outputs), np.float32)
+        if len(chunks) == 1 or self._workers == 1:
+            return np.concatenate([self._run(c) for c in chunks])
+        with ThreadPoolExecutor(min(self._workers, len(chunks))) as pool:  # ORT frees the GIL
+            return np.concatenate(list(pool.map(self._run, chunks)))
+
+    def _run(self, x: np.ndarray) -> np.ndarray:
+        return self._session.run(None, {"x": x})[0]
