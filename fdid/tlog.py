@@ -1,9 +1,10 @@
 """Reading IMU samples out of a ``.tlog`` (pymavlink's format: an 8-byte big-endian µs wall-clock
 stamp before each MAVLink frame).
 
-Frames are located by their headers and only the chosen IMU message is handed to pymavlink's own
-decoder (with its CRC check), which is several times faster than parsing every message and gives
-the same message objects the live link gives; :func:`fdid.imu.decode_imu` does the rest.
+Frames are located by their headers, and only the chosen IMU message is decoded, the way the
+daemon decodes it off the link: the CRC checked by its frame scanner
+(:class:`fdid.daemon.framer.FrameScanner`), the sample read straight from the frame
+(:class:`fdid.imu.FrameImuDecoder`, whose conversion is :func:`fdid.imu.decode_imu`'s).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from fdid import mav
+from fdid.daemon.framer import FrameScanner
 from fdid.errors import DataError
-from fdid.imu import IMU_MSG_IDS, IMU_SOURCES, ImuDecodeError, decode_imu
+from fdid.imu import IMU_MSG_IDS, IMU_SOURCES, FrameImuDecoder, ImuDecodeError
 
 log = logging.getLogger(__name__)
 _STAMP = 8
@@ -111,8 +113,9 @@ def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
             f"unknown IMU source {source!r}: choose from auto, {', '.join(IMU_SOURCES)}"
         )
     want = IMU_MSG_IDS[source]
-    parser = mav.common().MAVLink(None)
-    parser.robust_parsing = True
+    mavlink_map = mav.common().mavlink_map
+    scanner = FrameScanner({want: mavlink_map[want].crc_extra})
+    decoder = FrameImuDecoder(mavlink_map)
     times: list[int] = []
     rows: list[tuple[float, ...]] = []
     sysids: Counter[int] = Counter()
@@ -120,10 +123,15 @@ def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
     for msgid, start, end in frames:
         if msgid != want:
             continue
+        good = scanner.feed(data[start:end], datagram=True)
+        if len(good) != 1:
+            rejected += 1
+            log.debug("%s: rejected frame at %d: bad CRC", p, start)
+            continue
+        f = good[0]
         try:
-            msg = parser.decode(bytearray(data[start:end]))
-            sample = decode_imu(msg)
-        except (ImuDecodeError, Exception) as e:
+            sample = decoder.decode(f.data, f.msg_id, f.mavlink1)
+        except ImuDecodeError as e:
             rejected += 1
             log.debug("%s: rejected frame at %d: %s", p, start, e)
             continue
