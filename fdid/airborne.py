@@ -29,6 +29,13 @@ def airborne_spans(tlog: str | Path, source: str = "auto") -> list[tuple[int, in
     the daemon, reading the stream in order, acts on it; gate state follows the vehicle the
     daemon would pick (the first autopilot HEARTBEAT)."""
     data, frames = read_frames(tlog)
+    return spans_of_frames(data, frames, source)
+
+
+def spans_of_frames(
+    data: bytes, frames: list[tuple[int, int, int]], source: str = "auto"
+) -> list[tuple[int, int | None]]:
+    """:func:`airborne_spans` of a tlog already read by :func:`fdid.tlog.read_frames`."""
     if source == "auto":  # as read_imu picks it
         source = best_imu_source(frames) or IMU_SOURCES[0]
     imu_id = IMU_MSG_IDS[source]

@@ -18,15 +18,16 @@ from typing import Any
 
 import numpy as np
 
+from fdid.airborne import airborne_spans, spans_of_frames
 from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
 from fdid.resample import resample_array
-from fdid.tlog import read_imu
+from fdid.tlog import imu_of_frames, read_frames
 from fdid.windows import sliding_windows, window_end_index
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: with the recording's airborne spans
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
 
@@ -41,6 +42,16 @@ class FlightData:
     values: np.ndarray
     segment: np.ndarray
     tlog: Path | None = None  # the recording it was decoded from
+    spans: tuple[tuple[int, int | None], ...] | None = None  # its airborne spans, if decoded
+
+    def airborne_spans(self) -> list[tuple[int, int | None]]:
+        """Where the daemon's default gate is open in the recording (:mod:`fdid.airborne`):
+        found when the flight was decoded, else read from its tlog."""
+        if self.spans is not None:
+            return list(self.spans)
+        if self.tlog is None:
+            raise DataError(f"{self.name}: no recording to read the airborne spans from")
+        return airborne_spans(self.tlog)
 
     @property
     def fault_class(self) -> FaultClass:
@@ -121,11 +132,14 @@ def _decode_one(args: tuple[str, str, float]) -> str:
     cache = tlog.parent / CACHE_DIR / f"{tlog.stem}.{_cache_key(source, rate_hz, tlog)}.npz"
     if cache.exists():
         return str(cache)
-    series = read_imu(tlog, source)
+    data, frames = read_frames(tlog)  # scanned once for the samples and the gate
+    series = imu_of_frames(data, frames, source, tlog)
+    spans = spans_of_frames(data, frames, source)
     t, v, seg = resample_array(series.time_usec, series.values, rate_hz)
     cache.parent.mkdir(exist_ok=True)
     tmp = cache.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez(tmp, time_usec=t, values=v.astype(np.float32), segment=seg)
+    span_arr = np.array([(a, -1 if b is None else b) for a, b in spans], np.int64).reshape(-1, 2)
+    np.savez(tmp, time_usec=t, values=v.astype(np.float32), segment=seg, airborne=span_arr)
     os.replace(tmp, cache)
     return str(cache)
 
@@ -175,8 +189,11 @@ def load_campaign(
             label = json.loads(label_path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise DataError(f"{label_path}: unreadable label ({e})") from None
+        spans = tuple((int(a), None if b < 0 else int(b)) for a, b in z["airborne"])
         flights.append(
-            FlightData(tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"], tlog)
+            FlightData(
+                tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"], tlog, spans
+            )
         )
     return flights
 

@@ -103,6 +103,13 @@ def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
     """The IMU samples of ``source`` (or the best one present, for ``auto``) from a tlog."""
     p = Path(path)
     data, frames = read_frames(p)
+    return imu_of_frames(data, frames, source, p)
+
+
+def imu_of_frames(
+    data: bytes, frames: list[tuple[int, int, int]], source: str = "auto", p: Path | str = "tlog"
+) -> ImuSeries:
+    """:func:`read_imu` of a tlog already read by :func:`read_frames` (``p`` names it in errors)."""
     if source == "auto":
         best = best_imu_source(frames)
         if best is None:

@@ -66,6 +66,10 @@ def test_eval_holds_alerts_outside_the_gate_and_counts_episodes(
 
     b.log_probabilities = says_m1  # type: ignore[method-assign]
     (flight,) = load_campaign(camp, b.rate_hz, progress=False)
+    # the spans decoded (and cached) with the flight are the recording's own
+    assert flight.airborne_spans() == airborne_spans(flight.tlog)
+    (again,) = load_campaign(camp, b.rate_hz, progress=False)  # from the cache
+    assert again.airborne_spans() == airborne_spans(flight.tlog)
     (start, end), boot = airborne_spans(flight.tlog)[0], flight.label["boot_time_usec"]
     ungated = evaluate_flight(b, flight, gate=False)
     gated = evaluate_flight(b, flight)

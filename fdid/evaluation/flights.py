@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fdid.airborne import airborne_spans, gate_windows
+from fdid.airborne import gate_windows
 from fdid.bundle import Bundle
 from fdid.classes import FaultClass
 from fdid.dataset import FlightData
@@ -72,7 +72,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         or [np.zeros((0, len(bundle.classes)), np.float32)]
     )
     detection = detection_score(bundle, scores, logp)
-    spans = airborne_spans(flight.tlog) if gate and flight.tlog is not None else None
+    spans = flight.airborne_spans() if gate and flight.tlog is not None else None
     span_of = (
         gate_windows(spans, t, (bundle.window - 1) / bundle.rate_hz)
         if spans is not None

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fdid.airborne import airborne_spans, gate_windows
+from fdid.airborne import gate_windows
 from fdid.classes import DEFAULT_CLASSES, FaultClass
 from fdid.dataset import FlightData
 from fdid.learn.config import DataConfig
@@ -52,7 +52,7 @@ def threshold_windows(
             runs.append(x[normal])
             seconds += f.normal_duration_s()
             continue
-        spans = airborne_spans(f.tlog)
+        spans = f.airborne_spans()
         span_of = gate_windows(spans, t, (cfg.window - 1) / cfg.rate_hz)
         runs += [x[normal & (span_of == k)] for k in range(len(spans))]
         seconds += f.normal_duration_s(spans)
