@@ -44,9 +44,14 @@ class OrtScorer:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, np.float32)
-        chunks = [x[i : i + self._batch] for i in range(0, len(x), self._batch)]
-        if not chunks:
+        if not len(x):
             return np.zeros((0, self.outputs), np.float32)
+        # equal batches of at most ``batch``, as many as a multiple of the workers when there are
+        # enough windows: 1400 windows on 2 workers are 2 batches of 700, not 1024 and 376
+        k = self._workers
+        n = max(1, min(len(x), k * -(-len(x) // (k * self._batch))))
+        size = -(-len(x) // n)
+        chunks = [x[i : i + size] for i in range(0, len(x), size)]
         if len(chunks) == 1 or self._workers == 1:
             return np.concatenate([self._run(c) for c in chunks])
         with ThreadPoolExecutor(min(self._workers, len(chunks))) as pool:  # ORT frees the GIL
