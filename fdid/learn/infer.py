@@ -6,6 +6,7 @@ the classifier's bit for bit, the detector's batched to ~1e-6; torch differs by 
 
 from __future__ import annotations
 
+import math
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -25,13 +26,14 @@ class OrtScorer:
         import onnxruntime as ort
 
         cfg = net.cfg
-        head = ErrorHead(net) if isinstance(net, AutoEnc) else ProbHead(net)
-        self.outputs = 2 * cfg.channels if isinstance(net, AutoEnc) else cfg.n_classes
+        if isinstance(net, AutoEnc):
+            head, self.outputs = ErrorHead(net), 2 * cfg.channels
+        else:
+            head, self.outputs = ProbHead(net), cfg.n_classes
         was_training = net.training
-        net.eval()
         with tempfile.TemporaryDirectory(prefix="fdid-score-") as d:  # the exporter wants a path
             path = Path(d) / "net.onnx"
-            to_onnx(head.eval(), cfg.window, cfg.channels, path, "y")
+            to_onnx(head.eval(), cfg.window, cfg.channels, path, "y")  # eval() reaches the net
             model = path.read_bytes()
         net.train(was_training)
         # one single-threaded session run on ``threads`` batches at once: a third faster here
@@ -49,10 +51,10 @@ class OrtScorer:
         # equal batches of at most ``batch``, as many as a multiple of the workers when there are
         # enough windows: 1400 windows on 2 workers are 2 batches of 700, not 1024 and 376
         k = self._workers
-        n = max(1, min(len(x), k * -(-len(x) // (k * self._batch))))
-        size = -(-len(x) // n)
+        n = min(len(x), k * math.ceil(len(x) / (k * self._batch)))
+        size = math.ceil(len(x) / n)
         chunks = [x[i : i + size] for i in range(0, len(x), size)]
-        if len(chunks) == 1 or self._workers == 1:
+        if len(chunks) == 1 or k == 1:
             return np.concatenate([self._run(c) for c in chunks])
         with ThreadPoolExecutor(min(self._workers, len(chunks))) as pool:  # ORT frees the GIL
             return np.concatenate(list(pool.map(self._run, chunks)))
