@@ -46,6 +46,11 @@ def user_system_seconds(pid: int) -> tuple[float, float]:
     return int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK
 
 
+def minor_faults(pid: int) -> int:
+    """Minor page faults of a process so far (memory the kernel had to map in)."""
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
+
+
 def _self_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -192,6 +197,7 @@ def live(
             extra["t0"] = time.monotonic()
             extra["ctx0"] = context_switches(daemon.pid)
             extra["us0"] = user_system_seconds(daemon.pid)
+            extra["flt0"] = minor_faults(daemon.pid)
             if py_spy is not None:
                 exe = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
                 cmd = [exe, "record", "--pid", str(daemon.pid), "-d", f"{window_s:g}", "-r", "397",
@@ -206,6 +212,7 @@ def live(
         extra["involuntary_switches_per_s"] = round((c1[1] - extra["ctx0"][1]) / dt, 1)
         extra["user_pct"] = round(100 * (u1[0] - extra["us0"][0]) / dt, 2)
         extra["system_pct"] = round(100 * (u1[1] - extra["us0"][1]) / dt, 2)
+        extra["minor_faults_per_s"] = round((minor_faults(daemon.pid) - extra["flt0"]) / dt, 1)
 
     out = cpu_run(models, Path(tempfile.mkdtemp(prefix="fdid-cpu-")), hz, 3.0, window_s,
                   probe=probe, record=record,
@@ -213,7 +220,7 @@ def live(
     spy = extra.pop("spy", None)
     if spy is not None:
         spy.wait(30)
-    for k in ("t0", "ctx0", "us0"):
+    for k in ("t0", "ctx0", "us0", "flt0"):
         extra.pop(k, None)
     out.update(extra)
     return out
