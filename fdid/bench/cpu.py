@@ -42,13 +42,18 @@ def user_system_seconds(pid: int) -> tuple[float, float]:
     """User and system CPU seconds of a process (all threads)."""
     from fdid.bench.loopback import CLK_TCK
 
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    fields = _stat_fields(pid)
     return int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK
 
 
 def minor_faults(pid: int) -> int:
     """Minor page faults of a process so far (memory the kernel had to map in)."""
-    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
+    return int(_stat_fields(pid)[7])
+
+
+def _stat_fields(pid: int) -> list[str]:
+    """``/proc/PID/stat`` after the command name: field 3 (state) first."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
 
 
 def _self_cpu() -> float:

@@ -3,8 +3,8 @@
 Each training step allocates and frees the same tensors, many of them above glibc's mmap threshold
 (128 KiB, growing at most to 32 MiB): by default each goes back to the kernel on free and is
 faulted in again, page by page, on the next step. On the 2-core development machine that was a
-fifth of training's CPU time in the kernel (1.9 million page faults an epoch of 60 batches). With
-the heap kept (no trimming, no mmap below 1 GB, 256 MiB of padding) a classifier epoch is ~38 %
+tenth of training's CPU time in the kernel (1.9 million page faults in 60 classifier batches).
+With the heap kept (no trimming, no mmap below 1 GB, 256 MiB of padding) the epochs are 20-30 %
 faster and the numbers are the same bit for bit: where memory comes from changes no arithmetic.
 """
 
@@ -41,7 +41,7 @@ def keep_freed_memory() -> bool:
         (_M_TOP_PAD, TOP_PAD_BYTES),
         (_M_MMAP_THRESHOLD, KEEP_BYTES),
     )
-    ok = all(mallopt(param, value) == 1 for param, value in settings)
+    ok = all([mallopt(param, value) == 1 for param, value in settings])  # each one tried
     if not ok:
         log.debug("mallopt refused a setting: allocator partly tuned")
     return ok

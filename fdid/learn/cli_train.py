@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     t0 = time.monotonic()
-    if keep_freed_memory():  # a third off each epoch here, same numbers (fdid/learn/allocator.py)
+    if keep_freed_memory():  # 20-30 % off each epoch here, same numbers (fdid/learn/allocator.py)
         log.info("allocator: freed memory stays in the heap (glibc), for speed; results unchanged")
 
     def load(dirs: list[str]) -> list:
