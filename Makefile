@@ -41,8 +41,8 @@ demo: bytecode
 bench: bytecode
 	$(BIN)/python -m fdid.bench --out build/bench.json
 
-# The shipped bundle in models/: the default campaign, the default recipe, export (see
-# models/README.md). Campaigns are resumable; each step can be re-run on its own.
+# The shipped bundle in models/: the default campaign, the default recipe, export, the classifier
+# gate (see models/README.md). Campaigns are resumable; each step can be re-run on its own.
 CAMPAIGNS := data/campaigns
 models: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
@@ -57,6 +57,8 @@ models: setup
 		--threshold-data $(CAMPAIGNS)/val-normal-b --namer-data $(CAMPAIGNS)/train-partial \
 		--namer-data $(CAMPAIGNS)/train-b --out data/checkpoints/default
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
+	$(BIN)/fdid gate --models models --data $(CAMPAIGNS)/train --data $(CAMPAIGNS)/train-partial \
+		--data $(CAMPAIGNS)/val-normal
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)
 evaluate: setup

@@ -17,6 +17,7 @@ import numpy as np
 from fdid.classes import FaultClass, parse_class
 from fdid.decision import Decider, DecisionConfig
 from fdid.errors import BundleError
+from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.scoring import Mahalanobis
 from fdid.windows import Normaliser, channel_indices
 
@@ -54,6 +55,14 @@ class Bundle:
     slow_threshold: float | None = None  # its slow trigger (lower, debounced longer), if any
     namer: Any = None  # the partial-loss namer's session, if the bundle has one
     namer_motors: tuple[int, ...] = ()  # the motor of each of its outputs
+    gate_limits: np.ndarray | None = None  # the classifier gate's limits (fdid.gate), if any
+
+    def calm(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B,) bool: the classifier gate finds them plainly
+        normal (never, for a bundle without a gate)."""
+        if self.gate_limits is None:
+            return np.zeros(len(windows), bool)
+        return calm(gate_features(windows), self.gate_limits)
 
     def decider(self, windows: Callable[[Sequence[Any]], np.ndarray] | None = None) -> Decider:
         """A fresh decision state machine with this bundle's thresholds and settings. With a
@@ -137,6 +146,13 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         nm = m.get("namer")
         namer_motors = tuple(int(k) for k in nm["motors"]) if nm is not None else ()
         namer_file = nm["file"] if nm is not None else None
+        gate = m["classifier"].get("gate")
+        gate_limits = None if gate is None else np.asarray(gate["limits"], np.float64)
+        if gate is not None and gate.get("features") != GATE_FEATURES:
+            raise BundleError(
+                f"{mpath}: the classifier gate's features are {gate.get('features')!r}; this "
+                f"fdid computes {GATE_FEATURES!r}"
+            )
     except BundleError:
         raise
     except (KeyError, TypeError, ValueError) as e:
@@ -144,6 +160,10 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
     c = len(channels)
     if norm.mean.shape != (c,) or norm.std.shape != (c,):
         raise BundleError(f"{mpath}: normalisation has the wrong number of channels")
+    if gate_limits is not None and gate_limits.shape != (N_FEATURES * c,):
+        raise BundleError(f"{mpath}: the classifier gate needs {N_FEATURES * c} limits")
+    if gate_limits is not None and fault_threshold is None:
+        raise BundleError(f"{mpath}: a classifier gate needs the classifier trigger")
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
     detector = _session(d / m["detector"]["file"], threads, batch)
@@ -196,6 +216,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         slow_threshold,
         namer,
         namer_motors,
+        gate_limits,
     )
     try:
         bundle.decider()

@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("fdid.learn.cli_train", "train the detector and the classifier on campaigns"),
     "export": ("fdid.learn.cli_export", "export a trained checkpoint as an ONNX model bundle"),
     "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
+    "gate": (
+        "fdid.evaluation.cli_gate",
+        "choose a bundle's classifier gate on its training campaigns (writes its manifest)",
+    ),
 }
 
 

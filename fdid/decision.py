@@ -107,7 +107,15 @@ class Decider:
             raise ValueError("every motor the namer names needs its partial-loss class")
         self._namer_classes = [by_motors[(k,)] for k in namer_motors] if namer else []
         self._score = 0.0  # the latest autoencoder score, reported in events
+        self._ever_alerted = False  # since this decider began (a take-off), whatever cleared
         self.reset()
+
+    @property
+    def gate_active(self) -> bool:
+        """Whether a calm window (see :meth:`step`) may skip the classifier now: while nothing is
+        pending and, once the vehicle has had an alert, never again on this flight (a partial
+        loss that flies on can look calm to the gate while the classifier still sees it)."""
+        return self.state == NORMAL and not self._ever_alerted
 
     def reset(self) -> None:
         self.state = NORMAL
@@ -121,8 +129,11 @@ class Decider:
         self._probs: deque[np.ndarray] = deque(maxlen=self.cfg.identify_windows)
         self._named: FaultClass | None = None
         self._alerted = False
-        # (window end, fault evidence, log-probabilities, window handle) of the latest windows
-        self._history: deque[tuple[int, float, np.ndarray, Any]] = deque(maxlen=HISTORY_WINDOWS)
+        # (window end, fault evidence, log-probabilities (None: not classified), window handle)
+        # of the latest windows; a partial loss's span never reaches back to an unclassified one
+        self._history: deque[tuple[int, float, np.ndarray | None, Any]] = deque(
+            maxlen=HISTORY_WINDOWS
+        )
         self._named_span: tuple[tuple[int, int], FaultClass] | None = None  # the namer's verdict
 
     def step(
@@ -131,12 +142,19 @@ class Decider:
         score: float | None,
         classify: Callable[[], np.ndarray],
         window: Any = None,
+        calm: bool = False,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
         function giving the classifier's log-probabilities for it (called every window when the
         classifier is a trigger too, otherwise only from a trigger on), and a handle on the
-        window for the namer (kept, never looked into, for the latest windows)."""
+        window for the namer (kept, never looked into, for the latest windows).
+
+        ``calm``: the bundle's classifier gate (:mod:`fdid.gate`) found the window plainly
+        normal. While :attr:`gate_active` and the autoencoder does not fire, the classifier is
+        then not asked, and its evidence counts as below both of its thresholds (the gate's
+        limits are chosen so that it was, on every such training window); otherwise every window
+        is classified."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -146,8 +164,11 @@ class Decider:
         logp = None
         fired_cls = False
         if self.fault_threshold is not None:
-            logp = np.asarray(classify(), np.float64)
-            evidence = fault_evidence(logp, self._none)
+            if calm and self.gate_active and not fired_ae:
+                evidence = -np.inf  # below every threshold; no log-probabilities to keep
+            else:
+                logp = np.asarray(classify(), np.float64)
+                evidence = fault_evidence(logp, self._none)
             self._history.append((time_usec, evidence, logp, window))
             self._recent_cls.append((bool(evidence > self.fault_threshold), time_usec))
             fired_cls = sum(a for a, _ in self._recent_cls) >= cfg.fault_debounce_n
@@ -192,6 +213,7 @@ class Decider:
                     self._alerted = True
         if self._alerted:
             self.state = ALERT
+            self._ever_alerted = True
         if self._below_run >= cfg.clear_windows:
             if self._alerted:
                 events.append(self._event("clear", time_usec, score, None, None, None))

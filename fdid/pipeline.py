@@ -1,5 +1,7 @@
 """The daemon's pipeline, sample by sample: resample → ring buffer → normalise → ONNX detector every
 stride → Mahalanobis score → debounced threshold → classifier on trigger → decision → events.
+The classifier, a trigger itself, runs on every window but those its cheap gate finds plainly
+normal while nothing is pending and the flight has had no alert (:mod:`fdid.gate`).
 
 ``fdid run`` and ``fdid replay`` push live or recorded samples through it; ``fdid eval`` uses the
 same bundle, windows and :class:`~fdid.decision.Decider` in batch.
@@ -38,6 +40,7 @@ class Pipeline:
             "windows": 0,
             "scored": 0,
             "classified": 0,
+            "calm": 0,
         }
         self.reset()
 
@@ -120,4 +123,7 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        return self.decider.step(t_usec, score, classify, x)  # x: for a partial loss's namer
+        # the classifier gate, asked only while the decider heeds it
+        calm = self.decider.gate_active and bool(b.calm(x)[0])
+        self.stats["calm"] += calm
+        return self.decider.step(t_usec, score, classify, x, calm)  # x: for the namer

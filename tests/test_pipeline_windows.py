@@ -24,6 +24,7 @@ def test_streamed_windows_equal_the_batch_windows():
     if not (REPO / "models" / "manifest.json").is_file():
         pytest.skip("no model bundle in models/ (make models)")
     bundle = load_bundle(REPO / "models")
+    bundle.gate_limits = None  # no classifier gate: the classifier sees every window
     seen: list[np.ndarray] = []  # the classifier's windows: all of them
     scored: list[np.ndarray] = []  # the autoencoder's: every detector_every-th of a segment
     scores, log_probs = bundle.scores, bundle.log_probabilities

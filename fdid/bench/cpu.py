@@ -177,6 +177,7 @@ def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
         "frames": svc.scanner.stats.frames,
         "imu_samples": svc.counts["imu"],
         "windows": pipe.stats["windows"],
+        "classified": pipe.stats["classified"],
         "events": len(svc.events),
     }
 

@@ -607,12 +607,16 @@ class Service:
         self.notifier.close()
         if self._poller is not None:
             self._poller.close()
+        ps = self.pipeline.stats
         log.info(
             "stopped: %d IMU samples, %d events, %d frames (and %d of unused ids, not CRC-checked)"
-            "; bad input %s",
+            "; %d windows, %d classified (%d calm by the gate); bad input %s",
             self.counts["imu"],
             self.counts["events"],
             self.scanner.stats.frames,
             self.scanner.stats.unchecked,
+            ps["windows"],
+            ps["classified"],
+            ps["calm"],
             {k: v for k, v in self.bad_counts().items() if v} or "none",
         )

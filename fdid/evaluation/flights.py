@@ -34,6 +34,11 @@ class FlightOutcome:
     scores: np.ndarray  # (N,) AutoEnc Mahalanobis scores
     detection: np.ndarray  # (N,) combined detection score: > 1 where either detector is above
     roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
+    evidence: np.ndarray | None = None  # (N,) the classifier's fault evidence, if a trigger
+    calm: np.ndarray | None = None  # (N,) bool: the classifier gate found the window calm
+    gate_off: np.ndarray | None = None  # (N,) bool: the decider did not heed the gate here
+    airborne: np.ndarray | None = None  # (N,) bool: in an airborne span (alerts not held)
+    gate_missed: int = 0  # calm windows where heeded: evidence above the lower threshold
     false_alarms: int = 0
     first_alert_usec: int | None = None
     first_ident: str | None = None  # class name of the first identification after onset
@@ -51,11 +56,18 @@ def detection_score(bundle: Bundle, scores: np.ndarray, log_probs: np.ndarray) -
     """(N,) combined detection score, above 1 where either trigger's threshold is exceeded: the
     AutoEnc score over its threshold, or the classifier's fault evidence over its threshold."""
     detection = scores / bundle.threshold
-    if bundle.fault_threshold is not None:
-        none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
-        evidence = fault_evidence_batch(log_probs, none) / max(bundle.fault_threshold, 1e-3)
-        detection = np.maximum(detection, evidence)
+    evidence = classifier_evidence(bundle, log_probs)
+    if evidence is not None:
+        detection = np.maximum(detection, evidence / max(bundle.fault_threshold, 1e-3))
     return detection
+
+
+def classifier_evidence(bundle: Bundle, log_probs: np.ndarray) -> np.ndarray | None:
+    """(N, K) log-probabilities → (N,) fault evidence; None when the classifier is no trigger."""
+    if bundle.fault_threshold is None:
+        return None
+    none = next(i for i, c in enumerate(bundle.classes) if c.kind == "none")
+    return fault_evidence_batch(log_probs, none)
 
 
 def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> FlightOutcome:
@@ -72,6 +84,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         or [np.zeros((0, len(bundle.classes)), np.float32)]
     )
     detection = detection_score(bundle, scores, logp)
+    calm = bundle.calm(xn)
     spans = flight.airborne_spans() if gate and flight.tlog is not None else None
     span_of = (
         gate_windows(spans, t, (bundle.window - 1) / bundle.rate_hz)
@@ -87,12 +100,14 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
     events: list[Event] = []
     episodes: list[Event] = []  # the alerts a user sees as new: the first of each episode
     current, k, open_ = -1, 0, False  # the span in force, windows since it began, an alert open
+    gate_off = np.zeros(len(scores), bool)
     for i in range(len(scores)):
         if span_of[i] >= 0 and span_of[i] != current:  # took off: the daemon starts afresh
             current, k, open_, decider = int(span_of[i]), 0, False, new_decider()
+        gate_off[i] = not decider.gate_active
         s = float(scores[i]) if k % every == 0 else None
         k += 1
-        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i)
+        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]))
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
         for e in step:
@@ -122,6 +137,11 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         detection,
         label,
     )
+    out.evidence, out.calm, out.gate_off = classifier_evidence(bundle, logp), calm, gate_off
+    out.airborne = span_of >= 0
+    if out.evidence is not None:
+        low = min(x for x in (bundle.fault_threshold, bundle.slow_threshold) if x is not None)
+        out.gate_missed = int(np.sum(calm & ~gate_off & out.airborne & (out.evidence > low)))
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
     # one false alarm per alert episode, however often its identification was updated
     out.false_alarms = sum(1 for e in episodes if normal_end is None or e.time_usec < normal_end)

@@ -64,8 +64,31 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
             "delay_ms_median": _pct([o.delay_ms for o in partial if o.delay_ms is not None], 50),
         },
         "partial_all": _partial_by_factor([o for o in outcomes if o.cls.kind == "partial"]),
+        "classifier_gate": _gate(outcomes),
     }
     return out
+
+
+def _gate(outcomes: list[FlightOutcome]) -> dict:
+    """How often the classifier gate let the daemon skip the classifier: its share of calm
+    windows in normal flight (overall and by mission) and after a fault's onset, and the calm
+    windows that it should not have hidden (where heeded, evidence above the classifier's
+    lower threshold: where it changed what the decision saw)."""
+    scored = [o for o in outcomes if o.calm is not None]
+    by_mission: dict[str, list[np.ndarray]] = {}
+    for o in scored:
+        by_mission.setdefault(o.mission, []).append(o.calm[o.roc_label == 0])
+
+    def share(parts: list[np.ndarray]) -> float | None:
+        n = sum(len(p) for p in parts)
+        return float(sum(int(p.sum()) for p in parts) / n) if n else None
+
+    return {
+        "calm_share_normal": share([p for ps in by_mission.values() for p in ps]),
+        "calm_share_normal_by_mission": {m: share(p) for m, p in sorted(by_mission.items())},
+        "calm_share_fault": share([o.calm[o.roc_label == 1] for o in scored]),
+        "missed_windows": sum(o.gate_missed for o in scored),
+    }
 
 
 def _keep_roc(o: FlightOutcome) -> bool:

@@ -138,12 +138,31 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
             for r in s["partial_all"]
         ],
         "",
+        *_gate_lines(s.get("classifier_gate")),
         "Figures: `roc.png`, `confusion.png`, `delays.png`, `scores.png`.",
         "",
     ]
     if baselines:
         lines += _baseline_table(baselines)
     return "\n".join(lines)
+
+
+def _gate_lines(g: dict | None) -> list[str]:
+    """The classifier gate's section, for a bundle that has one (some window found calm)."""
+    if not g or not g["calm_share_normal"]:
+        return []
+    missions = ", ".join(f"{m} {_fmt(v, 3)}" for m, v in g["calm_share_normal_by_mission"].items())
+    return [
+        "## Classifier gate",
+        "",
+        f"Windows of normal flight the gate found calm (the daemon skips the classifier there "
+        f"while nothing is pending and the flight has had no alert): "
+        f"{_fmt(g['calm_share_normal'], 3)} (by mission: {missions}); "
+        f"of fault windows (50 ms to 1 s after onset): {_fmt(g['calm_share_fault'], 3)}. Calm "
+        f"windows it should not have hidden (where heeded, fault evidence above the "
+        f"classifier's lower threshold): {g['missed_windows']}.",
+        "",
+    ]
 
 
 def _baseline_table(b: dict) -> list[str]:
