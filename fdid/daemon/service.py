@@ -607,7 +607,7 @@ class Service:
         self.notifier.close()
         if self._poller is not None:
             self._poller.close()
-        ps = self.pipeline.stats
+        ps = getattr(self.pipeline, "stats", {})
         log.info(
             "stopped: %d IMU samples, %d events, %d frames (and %d of unused ids, not CRC-checked)"
             "; %d windows, %d classified (%d calm by the gate); bad input %s",
@@ -615,8 +615,8 @@ class Service:
             self.counts["events"],
             self.scanner.stats.frames,
             self.scanner.stats.unchecked,
-            ps["windows"],
-            ps["classified"],
-            ps["calm"],
+            ps.get("windows", 0),
+            ps.get("classified", 0),
+            ps.get("calm", 0),
             {k: v for k, v in self.bad_counts().items() if v} or "none",
         )

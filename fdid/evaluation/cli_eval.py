@@ -120,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
     report.write(out, summary, meta, baselines)
     for what, value, ok in report.checks(summary):
         log.info("%-32s %s %s", what, value, "ok" if ok else "NOT MET")
+    g = summary["classifier_gate"]
+    if bundle.gate_limits is not None and g["calm_share_normal"] is not None:
+        log.info(
+            "classifier gate: calm on %.1f %% of normal windows, %d windows hidden that mattered",
+            100 * g["calm_share_normal"],
+            g["missed_windows"],
+        )
     log.info("report written to %s", out)
     return 0
 
