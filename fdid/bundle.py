@@ -55,10 +55,10 @@ class Bundle:
     slow_threshold: float | None = None  # its slow trigger (lower, debounced longer), if any
     namer: Any = None  # the partial-loss namer's session, if the bundle has one
     namer_motors: tuple[int, ...] = ()  # the motor of each of its outputs
-    gate_limits: np.ndarray | None = None  # the classifier gate's limits (fdid.gate), if any
+    gate_limits: np.ndarray | None = None  # the gate's limits (fdid.gate), if any
 
     def calm(self, windows: np.ndarray) -> np.ndarray:
-        """(B, window, C) normalised windows → (B,) bool: the classifier gate finds them plainly
+        """(B, window, C) normalised windows → (B,) bool: the gate finds them plainly
         normal (never, for a bundle without a gate)."""
         if self.gate_limits is None:
             return np.zeros(len(windows), bool)

@@ -143,6 +143,7 @@ class Decider:
         classify: Callable[[], np.ndarray],
         window: Any = None,
         calm: bool = False,
+        ae_due: bool = False,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
@@ -150,15 +151,18 @@ class Decider:
         classifier is a trigger too, otherwise only from a trigger on), and a handle on the
         window for the namer (kept, never looked into, for the latest windows).
 
-        ``calm``: the bundle's classifier gate (:mod:`fdid.gate`) found the window plainly
-        normal. While :attr:`gate_active` and the autoencoder does not fire, the classifier is
-        then not asked, and its evidence counts as below both of its thresholds (the gate's
-        limits are chosen so that it was, on every such training window); otherwise every window
-        is classified."""
+        ``calm``: the bundle's gate (:mod:`fdid.gate`) found the window plainly normal. While
+        :attr:`gate_active`, the models need not run on it: on the autoencoder's turn
+        (``ae_due``) a missing score counts as below its threshold, and unless the autoencoder
+        fires the classifier is not asked and its evidence counts as below both of its
+        thresholds (the gate's limits are chosen so that both were, on every such training
+        window); otherwise every window is classified."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
             self._recent.append((bool(score > self.threshold), time_usec))
+        elif ae_due and calm and self.gate_active:  # the gate stood in for the autoencoder
+            self._recent.append((False, time_usec))
         score = self._score
         fired_ae = sum(a for a, _ in self._recent) >= cfg.debounce_n
         logp = None

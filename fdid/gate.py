@@ -1,5 +1,5 @@
-"""The classifier gate: a cheap look at a window that finds it plainly normal, so that the daemon
-can skip the classifier there (at a steady hover, most of its CPU; see docs/demo_bench.md).
+"""The gate: a cheap look at a window that finds it plainly normal, so that the daemon can skip
+both models there (at a steady hover, most of its CPU; see docs/demo_bench.md).
 
 The classifier's fault evidence jumps from its normal level to above its thresholds within one
 window of a fault's onset, on the newest one or two samples, so the gate looks at what such a
@@ -7,8 +7,9 @@ step moves: per channel, the window's mean and spread and how far its last 10, 3
 are from the samples before them. A window is calm when every one of these is below its limit.
 The limits are a percentile of each over normal training flight, times one level: a margin
 below the lowest level at which any training window the gate must not hide (one whose evidence
-was above the classifier's lower threshold where the decider heeds the gate) would have been
-calm (:func:`choose_gate`). Noisier sensors, biases or manoeuvres only open it.
+was above the classifier's lower threshold, or whose autoencoder score was above its threshold,
+where the decider heeds the gate) would have been calm (:func:`choose_gate`). Noisier sensors,
+biases or manoeuvres only open it.
 """
 
 from __future__ import annotations

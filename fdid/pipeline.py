@@ -1,7 +1,8 @@
 """The daemon's pipeline, sample by sample: resample → ring buffer → normalise → ONNX detector every
 stride → Mahalanobis score → debounced threshold → classifier on trigger → decision → events.
-The classifier, a trigger itself, runs on every window but those its cheap gate finds plainly
-normal while nothing is pending and the flight has had no alert (:mod:`fdid.gate`).
+Neither model runs on a window that the bundle's cheap gate finds plainly normal while nothing is
+pending and the flight has had no alert (:mod:`fdid.gate`); otherwise the classifier, a trigger
+itself, runs on every window.
 
 ``fdid run`` and ``fdid replay`` push live or recorded samples through it; ``fdid eval`` uses the
 same bundle, windows and :class:`~fdid.decision.Decider` in batch.
@@ -107,8 +108,12 @@ class Pipeline:
         start = self._rows % b.window  # the oldest row of the window
         rows = self._ring[start : start + b.window]
         x = self._normaliser.apply(rows)[None]
+        # the gate, asked only while the decider heeds it: a calm window runs neither model
+        calm = self.decider.gate_active and bool(b.calm(x)[0])
+        self.stats["calm"] += calm
+        due = self._windows % b.decision.detector_every == 0
         score: float | None = None
-        if self._windows % b.decision.detector_every == 0:
+        if due and not calm:
             score = float(b.scores(x)[0])
             self._last_score = score
             self.stats["scored"] += 1
@@ -123,7 +128,4 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        # the classifier gate, asked only while the decider heeds it
-        calm = self.decider.gate_active and bool(b.calm(x)[0])
-        self.stats["calm"] += calm
-        return self.decider.step(t_usec, score, classify, x, calm)  # x: for the namer
+        return self.decider.step(t_usec, score, classify, x, calm, due)  # x: for the namer

@@ -1,5 +1,5 @@
-"""The classifier gate (fdid.gate): features of a window, the limits chosen so that no guarded
-window is calm, the Decider skipping the classifier only where it may, and the bundle's gate."""
+"""The gate (fdid.gate): features of a window, the limits chosen so that no guarded window is
+calm, the Decider skipping the models only where it may, and the bundle's gate."""
 
 from __future__ import annotations
 
@@ -205,5 +205,22 @@ def test_the_shipped_gate_skips_calm_windows_and_changes_no_event_of_the_golden_
     ]
     assert ev_g and ev_g[0].motors == (1, 3)
     assert st_g["calm"] > 0 and st_p["calm"] == 0
+    assert st_g["scored"] < st_p["scored"]  # neither model runs on a calm window
     # a calm window is still classified where the autoencoder fires
     assert st_p["classified"] - st_g["calm"] <= st_g["classified"] < st_p["classified"]
+
+
+def test_a_calm_window_on_the_autoencoders_turn_counts_as_below_its_threshold():
+    cfg = DecisionConfig(debounce_n=2, debounce_m=3)
+    ev = np.full(4, -10.0)
+    scores = [8.0, None, None, 8.0]  # above the threshold of 3.0, two calm turns, above again
+
+    def run(ae_due: bool) -> str:
+        dec = Decider(3.0, DEFAULT_CLASSES, cfg, 9.0, 5.0)
+        for i, s in enumerate(scores):
+            calm = s is None
+            dec.step(i * 20_000, s, lambda i=i: _probs_log(ev[i]), i, calm, ae_due and calm)
+        return dec.state
+
+    assert run(ae_due=True) == "normal"  # the calm turns pushed the first score out of 2 of 3
+    assert run(ae_due=False) == "pending"  # skipped windows, not turns: the debounce stood

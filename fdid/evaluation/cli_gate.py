@@ -1,11 +1,12 @@
-"""``fdid gate``: choose a bundle's classifier gate (:mod:`fdid.gate`) on its own training
-campaigns and write it into the bundle's manifest.
+"""``fdid gate``: choose a bundle's gate (:mod:`fdid.gate`), which lets the daemon skip both
+models on plainly normal windows, on its own training campaigns and write it into the manifest.
 
 Every flight is run as ``fdid eval`` runs it, without a gate; the windows the gate must leave
-open are those whose classifier evidence was above the lower threshold where the decider would
-have heeded the gate (nothing pending, no alert yet on the flight) in airborne flight (on the
-ground alerts are held, and the decision starts afresh at take-off); the normal windows are
-those of normal airborne flight. The networks and the thresholds are not touched.
+open are those whose classifier evidence was above the lower threshold, or whose autoencoder
+score was above its threshold, where the decider would have heeded the gate (nothing pending,
+no alert yet on the flight) in airborne flight (on the ground alerts are held, and the decision
+starts afresh at take-off); the normal windows are those of normal airborne flight. The networks
+and the thresholds are not touched.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def _one(flight) -> tuple[np.ndarray, np.ndarray, int]:
     x, _ = flight.windows(b.window, b.stride, b.channels)
     f = gate_features(b.normaliser.apply(x)).astype(np.float32)
     low = min(v for v in (b.fault_threshold, b.slow_threshold) if v is not None)
-    guarded = ~o.gate_off & o.airborne & (o.evidence > low)
+    guarded = ~o.gate_off & o.airborne & ((o.evidence > low) | (o.scores > b.threshold))
     return f[o.roc_label == 0][::NORMAL_EVERY], f[guarded], len(f)
 
 
@@ -118,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
             "data": sorted({f.campaign for f in flights}),
             "command": args.command_line,
         },
-        "use": "the daemon skips the classifier on a window whose every gate feature is below "
-        "its limit while nothing is pending and the flight has had no alert (fdid/gate.py)",
+        "use": "the daemon runs neither model on a window whose every gate feature is below its "
+        "limit while nothing is pending and the flight has had no alert (fdid/gate.py)",
     }
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(m, indent=1) + "\n")

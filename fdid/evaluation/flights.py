@@ -35,10 +35,10 @@ class FlightOutcome:
     detection: np.ndarray  # (N,) combined detection score: > 1 where either detector is above
     roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
     evidence: np.ndarray | None = None  # (N,) the classifier's fault evidence, if a trigger
-    calm: np.ndarray | None = None  # (N,) bool: the classifier gate found the window calm
+    calm: np.ndarray | None = None  # (N,) bool: the gate found the window calm
     gate_off: np.ndarray | None = None  # (N,) bool: the decider did not heed the gate here
     airborne: np.ndarray | None = None  # (N,) bool: in an airborne span (alerts not held)
-    gate_missed: int = 0  # calm windows where heeded: evidence above the lower threshold
+    gate_missed: int = 0  # calm windows where heeded, yet evidence or score above a threshold
     false_alarms: int = 0
     first_alert_usec: int | None = None
     first_ident: str | None = None  # class name of the first identification after onset
@@ -105,9 +105,10 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         if span_of[i] >= 0 and span_of[i] != current:  # took off: the daemon starts afresh
             current, k, open_, decider = int(span_of[i]), 0, False, new_decider()
         gate_off[i] = not decider.gate_active
-        s = float(scores[i]) if k % every == 0 else None
-        k += 1
-        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]))
+        due, k = k % every == 0, k + 1
+        skip = bool(calm[i]) and decider.gate_active  # as the daemon: no model on a calm window
+        s = float(scores[i]) if due and not skip else None
+        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due)
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
         for e in step:
@@ -141,7 +142,8 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
     out.airborne = span_of >= 0
     if out.evidence is not None:
         low = min(x for x in (bundle.fault_threshold, bundle.slow_threshold) if x is not None)
-        out.gate_missed = int(np.sum(calm & ~gate_off & out.airborne & (out.evidence > low)))
+        near = (out.evidence > low) | (scores > bundle.threshold)  # either trigger's to see
+        out.gate_missed = int(np.sum(calm & ~gate_off & out.airborne & near))
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
     # one false alarm per alert episode, however often its identification was updated
     out.false_alarms = sum(1 for e in episodes if normal_end is None or e.time_usec < normal_end)

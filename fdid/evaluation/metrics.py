@@ -70,10 +70,10 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
 
 
 def _gate(outcomes: list[FlightOutcome]) -> dict:
-    """How often the classifier gate let the daemon skip the classifier: its share of calm
-    windows in normal flight (overall and by mission) and after a fault's onset, and the calm
-    windows that it should not have hidden (where heeded, evidence above the classifier's
-    lower threshold: where it changed what the decision saw)."""
+    """How often the gate let the daemon skip the models: its share of calm windows in normal
+    flight (overall and by mission) and after a fault's onset, and the calm windows that it
+    should not have hidden (where heeded, the classifier's evidence above its lower threshold or
+    the autoencoder's score above its threshold: where it changed what the decision saw)."""
     scored = [o for o in outcomes if o.calm is not None]
     by_mission: dict[str, list[np.ndarray]] = {}
     for o in scored:

@@ -148,19 +148,20 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
 
 
 def _gate_lines(g: dict | None) -> list[str]:
-    """The classifier gate's section, for a bundle that has one (some window found calm)."""
+    """The gate's section, for a bundle that has one (some window found calm)."""
     if not g or not g["calm_share_normal"]:
         return []
     missions = ", ".join(f"{m} {_fmt(v, 3)}" for m, v in g["calm_share_normal_by_mission"].items())
     return [
-        "## Classifier gate",
+        "## The gate",
         "",
-        f"Windows of normal flight the gate found calm (the daemon skips the classifier there "
+        f"Windows of normal flight the gate found calm (the daemon runs neither model there "
         f"while nothing is pending and the flight has had no alert): "
         f"{_fmt(g['calm_share_normal'], 3)} (by mission: {missions}); "
         f"of fault windows (50 ms to 1 s after onset): {_fmt(g['calm_share_fault'], 3)}. Calm "
         f"windows it should not have hidden (where heeded, fault evidence above the "
-        f"classifier's lower threshold): {g['missed_windows']}.",
+        f"classifier's lower threshold or anomaly score above the autoencoder's): "
+        f"{g['missed_windows']}.",
         "",
     ]
 
