@@ -509,7 +509,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench: bundle {models} (manifest sha256 {res['environment']['bundle_sha256'][:12]}…), "
           f"{res['environment']['cores']} cores, load {os.getloadavg()[0]:.2f}")  # fmt: skip
     tmp = None if args.keep else tempfile.TemporaryDirectory(prefix="fdid-bench-")
-    work = args.keep if args.keep else Path(tmp.name)  # type: ignore[union-attr]
+    # absolute: NOTIFY_SOCKET must be an absolute path (or abstract), as systemd gives it
+    work = args.keep.resolve() if args.keep else Path(tmp.name)  # type: ignore[union-attr]
     work.mkdir(parents=True, exist_ok=True)
     try:
         with interruptible():
