@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
     "gate": (
         "fdid.evaluation.cli_gate",
-        "choose a bundle's gate (no model on calm windows) on its training campaigns",
+        "choose a bundle's model gate (no model on calm windows) on its training campaigns",
     ),
 }
 

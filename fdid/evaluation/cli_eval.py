@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     g = summary["classifier_gate"]
     if bundle.gate_limits is not None and g["calm_share_normal"] is not None:
         log.info(
-            "gate: calm on %.1f %% of normal windows, %d windows hidden that mattered",
+            "model gate: calm on %.1f %% of normal windows, %d windows hidden that mattered",
             100 * g["calm_share_normal"],
             g["missed_windows"],
         )

@@ -153,7 +153,7 @@ def _gate_lines(g: dict | None) -> list[str]:
         return []
     missions = ", ".join(f"{m} {_fmt(v, 3)}" for m, v in g["calm_share_normal_by_mission"].items())
     return [
-        "## The gate",
+        "## The model gate",
         "",
         f"Windows of normal flight the gate found calm (the daemon runs neither model there "
         f"while nothing is pending and the flight has had no alert): "
