@@ -39,6 +39,11 @@ alert_only_airborne: true
 # ONNX Runtime threads for the models.
 ort_threads: 1
 
+# Skip both models on windows that the bundle's model gate finds plainly normal (most of a
+# steady hover; the decisions are those of running them, docs/daemon.md). false runs them on
+# every window, as for a bundle without a gate.
+model_gate: true
+
 # Our own MAVLink ids: auto is the vehicle's system id (1 until a vehicle is seen); component
 # 191 is MAV_COMP_ID_ONBOARD_COMPUTER.
 own_system_id: auto

@@ -224,3 +224,19 @@ def test_a_calm_window_on_the_autoencoders_turn_counts_as_below_its_threshold():
 
     assert run(ae_due=True) == "normal"  # the calm turns pushed the first score out of 2 of 3
     assert run(ae_due=False) == "pending"  # skipped windows, not turns: the debounce stood
+
+
+def test_model_gate_false_runs_the_models_on_every_window(tmp_path: Path):
+    from fdid.daemon import config as config_mod
+    from fdid.daemon.cli_run import load_pipeline
+
+    repo = Path(__file__).resolve().parents[1]
+    if not (repo / "models" / "manifest.json").is_file():
+        pytest.skip("no model bundle in models/ (make models)")
+    f = tmp_path / "fdid.yaml"
+    f.write_text(f"models: {repo / 'models'}\nmodel_gate: false\n")
+    off = load_pipeline(config_mod.load(f))
+    assert off.bundle.gate_limits is None
+    f.write_text(f"models: {repo / 'models'}\nmodel_gate: 1\n")
+    with pytest.raises(Exception, match="model_gate"):
+        config_mod.load(f)

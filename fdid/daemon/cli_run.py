@@ -92,6 +92,8 @@ def load_pipeline(cfg: DaemonConfig) -> Any:
     from fdid.pipeline import Pipeline
 
     bundle = load_bundle(models_dir(cfg), threads=cfg.ort_threads, batch=1)  # a window at a time
+    if not cfg.model_gate:
+        bundle.gate_limits = None  # every window through the models, as a bundle without a gate
     return Pipeline(bundle)
 
 

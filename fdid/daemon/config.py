@@ -28,6 +28,7 @@ class DaemonConfig:
     imu_source: str = AUTO  # auto or one of fdid.imu.IMU_SOURCES
     alert_only_airborne: bool = True  # hold alerts unless armed and airborne
     ort_threads: int = 1  # ONNX Runtime intra-op threads
+    model_gate: bool = True  # skip the models on windows the bundle's gate finds calm
     own_system_id: int | str = AUTO  # our MAVLink system id; auto: the vehicle's (1 before)
     own_component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER
     heartbeat_hz: float = 1.0  # our own HEARTBEAT; 0: none
@@ -106,6 +107,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "imu_source": ("str",),
     "alert_only_airborne": ("bool",),
     "ort_threads": ("int",),
+    "model_gate": ("bool",),
     "own_system_id": ("int", "auto"),
     "own_component_id": ("int",),
     "heartbeat_hz": ("float",),
