@@ -150,7 +150,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         gate_limits = None if gate is None else np.asarray(gate["limits"], np.float64)
         if gate is not None and gate.get("features") != GATE_FEATURES:
             raise BundleError(
-                f"{mpath}: the classifier gate's features are {gate.get('features')!r}; this "
+                f"{mpath}: the model gate's features are {gate.get('features')!r}; this "
                 f"fdid computes {GATE_FEATURES!r}"
             )
     except BundleError:
@@ -161,9 +161,9 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
     if norm.mean.shape != (c,) or norm.std.shape != (c,):
         raise BundleError(f"{mpath}: normalisation has the wrong number of channels")
     if gate_limits is not None and gate_limits.shape != (N_FEATURES * c,):
-        raise BundleError(f"{mpath}: the classifier gate needs {N_FEATURES * c} limits")
+        raise BundleError(f"{mpath}: the model gate needs {N_FEATURES * c} limits")
     if gate_limits is not None and fault_threshold is None:
-        raise BundleError(f"{mpath}: a classifier gate needs the classifier trigger")
+        raise BundleError(f"{mpath}: a model gate needs the classifier trigger")
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
     detector = _session(d / m["detector"]["file"], threads, batch)

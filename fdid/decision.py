@@ -112,7 +112,7 @@ class Decider:
 
     @property
     def gate_active(self) -> bool:
-        """Whether a calm window (see :meth:`step`) may skip the classifier now: while nothing is
+        """Whether a calm window (see :meth:`step`) may skip the models now: while nothing is
         pending and, once the vehicle has had an alert, never again on this flight (a partial
         loss that flies on can look calm to the gate while the classifier still sees it)."""
         return self.state == NORMAL and not self._ever_alerted

@@ -66,9 +66,7 @@ def _one(flight) -> tuple[np.ndarray, np.ndarray, int]:
     o = evaluate_flight(b, flight)
     x, _ = flight.windows(b.window, b.stride, b.channels)
     f = gate_features(b.normaliser.apply(x)).astype(np.float32)
-    low = min(v for v in (b.fault_threshold, b.slow_threshold) if v is not None)
-    guarded = ~o.gate_off & o.airborne & ((o.evidence > low) | (o.scores > b.threshold))
-    return f[o.roc_label == 0][::NORMAL_EVERY], f[guarded], len(f)
+    return f[o.roc_label == 0][::NORMAL_EVERY], f[o.guarded], len(f)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -34,11 +34,11 @@ class FlightOutcome:
     scores: np.ndarray  # (N,) AutoEnc Mahalanobis scores
     detection: np.ndarray  # (N,) combined detection score: > 1 where either detector is above
     roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
-    evidence: np.ndarray | None = None  # (N,) the classifier's fault evidence, if a trigger
     calm: np.ndarray | None = None  # (N,) bool: the gate found the window calm
-    gate_off: np.ndarray | None = None  # (N,) bool: the decider did not heed the gate here
-    airborne: np.ndarray | None = None  # (N,) bool: in an airborne span (alerts not held)
-    gate_missed: int = 0  # calm windows where heeded, yet evidence or score above a threshold
+    # (N,) bool: windows the gate must not hide: airborne, where the decider heeds it, with the
+    # classifier's evidence above its lower threshold or the detector's score above its own
+    guarded: np.ndarray | None = None
+    gate_missed: int = 0  # calm guarded windows
     false_alarms: int = 0
     first_alert_usec: int | None = None
     first_ident: str | None = None  # class name of the first identification after onset
@@ -138,12 +138,12 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         detection,
         label,
     )
-    out.evidence, out.calm, out.gate_off = classifier_evidence(bundle, logp), calm, gate_off
-    out.airborne = span_of >= 0
-    if out.evidence is not None:
+    evidence = classifier_evidence(bundle, logp)
+    if evidence is not None:
         low = min(x for x in (bundle.fault_threshold, bundle.slow_threshold) if x is not None)
-        near = (out.evidence > low) | (scores > bundle.threshold)  # either trigger's to see
-        out.gate_missed = int(np.sum(calm & ~gate_off & out.airborne & near))
+        near = (evidence > low) | (scores > bundle.threshold)  # either trigger's to see
+        out.calm, out.guarded = calm, ~gate_off & (span_of >= 0) & near
+        out.gate_missed = int(np.sum(calm & out.guarded))
     alerts = [e for e in events if e.event in ("anomaly", "fault")]
     # one false alarm per alert episode, however often its identification was updated
     out.false_alarms = sum(1 for e in episodes if normal_end is None or e.time_usec < normal_end)
