@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from operator import itemgetter
 from typing import Any
@@ -35,6 +36,24 @@ IMU_MSG_IDS = {
 MAX_ACCEL_MSS = 16.5 * 9.80665
 MAX_GYRO_RADS = math.radians(2100.0)
 MAX_MAG_GAUSS = 8.0
+# the three sensors of a sample: (name in messages, channels of :meth:`ImuSample.values`, limit)
+GROUPS: tuple[tuple[str, tuple[int, int, int], float], ...] = (
+    ("acceleration", (0, 1, 2), MAX_ACCEL_MSS),
+    ("angular rate", (3, 4, 5), MAX_GYRO_RADS),
+    ("magnetic field", (6, 7, 8), MAX_MAG_GAUSS),
+)
+ALL_GROUPS = (True, True, True)
+
+
+def required_groups(channels: Iterable[int] | None) -> tuple[bool, bool, bool]:
+    """Which of accel, gyro, mag a model reading ``channels`` (indices into the nine) needs;
+    None: all three. A sensor no model reads never rejects a sample (an autopilot may fill it
+    with anything: ArduPilot's HIGHRES_IMU magnetometer, for one)."""
+    if channels is None:
+        return ALL_GROUPS
+    used = {int(c) for c in channels}
+    a, g, m = (bool(used.intersection(ch)) for _, ch, _ in GROUPS)
+    return (a, g, m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,9 +95,19 @@ def decode_imu(msg: Any) -> ImuSample | None:
 _NINE = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag")
 
 
-def _sample(kind: str, t: Any, *v: Any) -> ImuSample:
+def _sample(
+    kind: str,
+    t: Any,
+    *v: Any,
+    required: tuple[bool, bool, bool] = ALL_GROUPS,
+    suspect: Callable[[str, str], None] | None = None,
+) -> ImuSample:
     """The one conversion of every path: MAVLink's fields (time, nine channels, system id) →
-    a checked :class:`ImuSample` in SI."""
+    a checked :class:`ImuSample` in SI.
+
+    A sensor in ``required`` with a NaN, infinite or impossible value rejects the sample
+    (:class:`ImuDecodeError`); one not required is only reported to ``suspect`` (as
+    ``("KIND sensor", text)``)."""
     if kind == "HIGHRES_IMU":
         accel = (float(v[0]), float(v[1]), float(v[2]))
         gyro = (float(v[3]), float(v[4]), float(v[5]))
@@ -87,9 +116,13 @@ def _sample(kind: str, t: Any, *v: Any) -> ImuSample:
         accel = (mg_to_accel(v[0]), mg_to_accel(v[1]), mg_to_accel(v[2]))
         gyro = (mrads_to_gyro(v[3]), mrads_to_gyro(v[4]), mrads_to_gyro(v[5]))
         mag = (mgauss_to_mag(v[6]), mgauss_to_mag(v[7]), mgauss_to_mag(v[8]))
-    _check(kind, accel, MAX_ACCEL_MSS, "acceleration")
-    _check(kind, gyro, MAX_GYRO_RADS, "angular rate")
-    _check(kind, mag, MAX_MAG_GAUSS, "magnetic field")
+    for values, req, (what, _, limit) in zip((accel, gyro, mag), required, GROUPS, strict=True):
+        problem = _check(kind, values, limit, what)
+        if problem is not None:
+            if req:
+                raise ImuDecodeError(problem)
+            if suspect is not None:
+                suspect(f"{kind} {what}", problem)
     t = int(t)
     if t < 0:
         raise ImuDecodeError(f"{kind}: negative time")
@@ -100,9 +133,16 @@ class FrameImuDecoder:
     """IMU samples straight from CRC-checked MAVLink frames, without pymavlink's message objects
     (and its second CRC check in Python): the payload layout (wire order, MAVLink 2's trailing
     zeros restored) comes from the dialect's message classes, the conversion is
-    :func:`decode_imu`'s, so the samples are the same (``tests/test_imu_decode.py`` checks)."""
+    :func:`decode_imu`'s, so the samples are the same (``tests/test_imu_decode.py`` checks).
 
-    def __init__(self, mavlink_map: dict[int, Any]) -> None:
+    ``channels``: the channels the models read (None: all nine). A sensor outside them is still
+    checked, and what looks wrong is counted in :attr:`suspect` (per message and sensor, the
+    first text kept in :attr:`suspect_notes`), but never rejects a sample."""
+
+    def __init__(self, mavlink_map: dict[int, Any], channels: Iterable[int] | None = None) -> None:
+        self.required = required_groups(channels)
+        self.suspect: Counter[str] = Counter()
+        self.suspect_notes: dict[str, str] = {}
         # message id → (name, payload struct, picks the time field and the nine from the wire)
         self._layout: dict[int, tuple[str, struct.Struct, Callable[[tuple], tuple]]] = {}
         for name, mid in IMU_MSG_IDS.items():
@@ -126,10 +166,18 @@ class FrameImuDecoder:
         t, *nine = pick(st.unpack(payload))
         if kind.startswith("SCALED_IMU"):
             t = int(t) * 1000
-        return _sample(kind, t, *nine, frame[3] if mavlink1 else frame[5])
+        sysid = frame[3] if mavlink1 else frame[5]
+        return _sample(kind, t, *nine, sysid, required=self.required, suspect=self._suspect)
+
+    def _suspect(self, name: str, problem: str) -> None:
+        if name not in self.suspect_notes:
+            self.suspect_notes[name] = problem
+        self.suspect[name] += 1
 
 
-def _check(kind: str, values: tuple[float, float, float], limit: float, what: str) -> None:
+def _check(kind: str, values: tuple[float, float, float], limit: float, what: str) -> str | None:
+    """What is wrong with one sensor's three values, or None."""
     for v in values:
         if not math.isfinite(v) or abs(v) > limit:
-            raise ImuDecodeError(f"{kind}: {what} {v!r} is not a plausible measurement")
+            return f"{kind}: {what} {v!r} is not a plausible measurement"
+    return None

@@ -50,6 +50,11 @@ class Pipeline:
         return self.bundle.rate_hz
 
     @property
+    def channels(self) -> tuple[int, ...]:
+        """The channels the models read (indices into :meth:`ImuSample.values`)."""
+        return self._channels
+
+    @property
     def state(self) -> str:
         """``filling`` until the first window, then the decider's state."""
         if self._since_window < 0:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -94,35 +95,80 @@ def read_frames(path: str | Path) -> tuple[bytes, list[tuple[int, int, int]]]:
 
 
 def best_imu_source(frames: list[tuple[int, int, int]]) -> str | None:
-    """The best IMU message present among ``frames`` (``auto``'s choice), None if none is."""
+    """The best IMU message present among ``frames`` (``auto``'s first choice), None if none is."""
+    return next(iter(imu_sources_present(frames)), None)
+
+
+def imu_sources_present(frames: list[tuple[int, int, int]]) -> list[str]:
+    """The IMU messages present among ``frames``, in ``auto``'s order of preference."""
     present = {f[0] for f in frames}
-    return next((s for s in IMU_SOURCES if IMU_MSG_IDS[s] in present), None)
+    return [s for s in IMU_SOURCES if IMU_MSG_IDS[s] in present]
 
 
-def read_imu(path: str | Path, source: str = "auto") -> ImuSeries:
-    """The IMU samples of ``source`` (or the best one present, for ``auto``) from a tlog."""
+def read_imu(
+    path: str | Path, source: str = "auto", channels: Iterable[int] | None = None
+) -> ImuSeries:
+    """The IMU samples of ``source`` (or, for ``auto``, the best one present that is mostly
+    usable) from a tlog; ``channels``: those the models read (see :class:`FrameImuDecoder`)."""
     p = Path(path)
     data, frames = read_frames(p)
-    return imu_of_frames(data, frames, source, p)
+    return imu_of_frames(data, frames, source, p, channels)
 
 
 def imu_of_frames(
-    data: bytes, frames: list[tuple[int, int, int]], source: str = "auto", p: Path | str = "tlog"
+    data: bytes,
+    frames: list[tuple[int, int, int]],
+    source: str = "auto",
+    p: Path | str = "tlog",
+    channels: Iterable[int] | None = None,
 ) -> ImuSeries:
-    """:func:`read_imu` of a tlog already read by :func:`read_frames` (``p`` names it in errors)."""
-    if source == "auto":
-        best = best_imu_source(frames)
-        if best is None:
-            raise DataError(f"{p}: no IMU messages ({', '.join(IMU_SOURCES)})")
-        source = best
-    elif source not in IMU_MSG_IDS:
-        raise DataError(
-            f"unknown IMU source {source!r}: choose from auto, {', '.join(IMU_SOURCES)}"
+    """:func:`read_imu` of a tlog already read by :func:`read_frames` (``p`` names it in errors).
+
+    ``auto`` takes the first source in preference order whose samples are mostly accepted, as
+    the daemon falls back from a source that keeps being rejected."""
+    if source != "auto":
+        if source not in IMU_MSG_IDS:
+            raise DataError(
+                f"unknown IMU source {source!r}: choose from auto, {', '.join(IMU_SOURCES)}"
+            )
+        return _series(data, frames, source, p, channels)
+    candidates = imu_sources_present(frames)
+    if not candidates:
+        raise DataError(f"{p}: no IMU messages ({', '.join(IMU_SOURCES)})")
+    first: DataError | None = None
+    for name in candidates:
+        try:
+            series = _series(data, frames, name, p, channels)
+        except DataError as e:
+            first = first or e
+            log.info("%s: %s unusable, trying the next IMU source", p, name)
+            continue
+        if series.rejected <= len(series.time_usec):
+            return series
+        log.info(
+            "%s: %s mostly rejected (%d of %d), trying the next IMU source",
+            p,
+            name,
+            series.rejected,
+            series.rejected + len(series.time_usec),
         )
+        first = first or DataError(f"{p}: {name} samples mostly rejected")
+    assert first is not None
+    raise first
+
+
+def _series(
+    data: bytes,
+    frames: list[tuple[int, int, int]],
+    source: str,
+    p: Path | str,
+    channels: Iterable[int] | None,
+) -> ImuSeries:
+    """The samples of one IMU message; DataError when none is usable."""
     want = IMU_MSG_IDS[source]
     mavlink_map = mav.common().mavlink_map
     scanner = FrameScanner({want: mavlink_map[want].crc_extra})
-    decoder = FrameImuDecoder(mavlink_map)
+    decoder = FrameImuDecoder(mavlink_map, channels)
     times: list[int] = []
     rows: list[tuple[float, ...]] = []
     sysids: Counter[int] = Counter()

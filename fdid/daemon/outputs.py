@@ -74,6 +74,8 @@ def statustext(event: Event) -> tuple[int, str]:
             severity, text = WARNING, "IMU STREAM LOST, NOT MONITORING"
         elif status == "resumed":
             severity, text = INFO, f"IMU {_hz(d.get('rate_hz'))}Hz OK, MONITORING"
+        elif status == "source_changed":
+            severity, text = WARNING, f"{d.get('from')} BAD, USING {d.get('source')}"
         else:
             severity, text = NOTICE, f"STREAM {status or '?'}".upper()
     text = (PREFIX + text).encode("ascii", "replace").decode("ascii")

@@ -16,7 +16,7 @@ import dataclasses
 import logging
 import struct
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
@@ -43,7 +43,17 @@ from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
 
 log = logging.getLogger(__name__)
 
-HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE = 0, 77, 245
+HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE, STATUSTEXT = 0, 77, 245, 253
+# why an event was not forwarded at once; those in WAIT_FOR wait that long to be decided again
+CHECKING_REASON = "stream not yet trusted"
+TOO_SLOW_REASON = "stream too slow"
+NOT_AIRBORNE_REASON = "not armed and airborne"
+NOT_FORWARDED_REASON = "its event was not forwarded"
+# not airborne is not waited on: spool-up and handling on the ground are what it keeps out,
+# and the pipeline starts afresh at take-off, so a fault that persists is found again
+WAIT_FOR = {CHECKING_REASON: 5.0}
+MAX_WAITING = 64
+REFUSAL_TEXT_S = 2.0  # a vehicle STATUSTEXT this soon after a refused rate request gives why
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_RAW_SENSORS = 1
 MAV_RESULT_ACCEPTED = 0
@@ -131,7 +141,11 @@ class Service:
         self.scanner = FrameScanner(accept_mavlink1=True)
         self.accept_mavlink1 = cfg.accept_mavlink1
         self._decoder = dialect.new_mavlink()
-        self._imu_decoder = FrameImuDecoder(dialect.module().mavlink_map)
+        # the sensors the models read: only those can reject a sample
+        self._imu_decoder = FrameImuDecoder(
+            dialect.module().mavlink_map, getattr(pipeline, "channels", None)
+        )
+        self._suspect_said: set[str] = set()
         self._mav_error = dialect.module().MAVError
         own_sys = cfg.own_system_id if isinstance(cfg.own_system_id, int) else 1
         sinks = [lk.write for lk in ([link] if link else []) + self.alert_links]
@@ -150,6 +164,10 @@ class Service:
         )
         self.counts: Counter[str] = Counter()
         self.events: list[Event] = []  # everything forwarded, in order
+        self.withheld: Counter[str] = Counter()  # events written withheld, per reason
+        self._waiting: deque[tuple[Event, str, float]] = deque()  # (event, reason, since)
+        self._last_withheld = ""
+        self._now = 0.0  # the time of the input being handled
         self.state = State.WAITING_LINK if link is not None else State.WAITING_VEHICLE
         self.last_time_usec = 0
         self._imu_id: int | None = None
@@ -164,6 +182,8 @@ class Service:
         self._bad_logged: dict[str, int] = dict.fromkeys(BAD_COUNTERS, 0)
         self._first_bad: set[str] = set()
         self._pending_ack: tuple[float, str] | None = None
+        self._refused_until = 0.0  # a vehicle STATUSTEXT before this says why a rate was refused
+        self.refusal_reason = ""
         self._next_request = 0.0
         self._next_error_log = 0.0
         self._status_words = ""
@@ -177,6 +197,7 @@ class Service:
             self.handle_frame(frame, now)
 
     def handle_frame(self, f: Frame, now: float) -> None:
+        self._now = now
         mid = f.msg_id
         if f.mavlink1 and not self.accept_mavlink1:
             self.counts["mavlink1_dropped"] += 1
@@ -197,8 +218,7 @@ class Service:
             if v is None:
                 self.counts["imu_before_vehicle"] += 1
             elif f.system_id == v.system_id and f.component_id == v.component_id:
-                if self.selector.source is None:
-                    self.selector.saw(IMU_NAMES[mid])
+                self.selector.saw(IMU_NAMES[mid])  # a source to fall back on
                 self.counts["imu_unused"] += 1
             else:
                 self.counts["imu_other_system"] += 1
@@ -215,7 +235,11 @@ class Service:
         elif mid == COMMAND_ACK:
             msg = self._decode(f)
             if msg is not None:
-                self._on_command_ack(msg)
+                self._on_command_ack(msg, now)
+        elif mid == STATUSTEXT and now < self._refused_until:
+            msg = self._decode(f)
+            if msg is not None:
+                self._on_refusal_text(msg)
         else:
             self.counts["other"] += 1
 
@@ -233,13 +257,19 @@ class Service:
         except ImuDecodeError as e:
             self.counts["imu_rejected"] += 1
             self._first_bad_note("imu_rejected", str(e))
+            if self.selector.rejected(now, str(e)):
+                self._fall_back(now)
             return
         except (struct.error, ValueError, TypeError) as e:
             self.counts["decode_errors"] += 1
             self._first_bad_note("decode_errors", str(e))
             return
+        finally:
+            if self._imu_decoder.suspect:
+                self._note_suspect()
         if sample is None:
             return
+        self.selector.accepted()
         self.counts["imu"] += 1
         self.stream.sample(now)
         self.last_time_usec = sample.time_usec
@@ -271,7 +301,23 @@ class Service:
             elif self.cfg.alert_only_airborne:
                 log.info("vehicle on the ground or disarmed: alerts are held")
 
-    def _on_command_ack(self, msg: Any) -> None:
+    def _on_refusal_text(self, msg: Any) -> None:
+        """The vehicle's STATUSTEXT right after it refused a rate: its reason, logged once (e.g.
+        ArduPilot's "Requested rate too fast. Increase SCHED_LOOP_RATE")."""
+        v = self.tracker.vehicle
+        if v is None or msg.get_srcSystem() != v.system_id:
+            return
+        self._refused_until = 0.0
+        text = str(msg.text).rstrip("\x00").strip()
+        self.refusal_reason = text
+        log.warning(
+            "vehicle %d says: %r; taking the IMU rate it gives (monitoring if at least %.0f Hz)",
+            v.system_id,
+            text,
+            self.min_rate_hz,
+        )
+
+    def _on_command_ack(self, msg: Any, now: float) -> None:
         v = self.tracker.vehicle
         if v is None or msg.get_srcSystem() != v.system_id or self._pending_ack is None:
             return
@@ -283,13 +329,51 @@ class Service:
             log.info("vehicle %d accepted the %s rate request", v.system_id, name)
         else:
             log.warning(
-                "vehicle %d refused SET_MESSAGE_INTERVAL for %s (MAV_RESULT %d); "
+                "vehicle %d refused SET_MESSAGE_INTERVAL for %s at %g Hz (MAV_RESULT %d); "
                 "trying REQUEST_DATA_STREAM",
                 v.system_id,
                 name,
+                self.pipeline.rate_hz,
                 msg.result,
             )
+            self.counts["rate_refused"] += 1
+            self._refused_until = now + REFUSAL_TEXT_S
             self._request_data_stream()
+
+    def _note_suspect(self) -> None:
+        """Fields the models do not read that look wrong: counted, each kind said once."""
+        dec = self._imu_decoder
+        for name, n in dec.suspect.items():
+            self.counts["imu_suspect"] += n
+            if name not in self._suspect_said:
+                self._suspect_said.add(name)
+                log.warning(
+                    "%s (not read by the models: samples kept; further ones counted as "
+                    "imu_suspect)",
+                    dec.suspect_notes[name],
+                )
+        dec.suspect.clear()
+
+    def _fall_back(self, now: float) -> None:
+        """The chosen IMU message keeps being rejected: watch the next one the vehicle sends,
+        said once (log, STATUSTEXT, a ``stream`` event)."""
+        old = self.selector.source
+        new = self.selector.fall_back()
+        reason = self.selector.reject_note
+        if new is None:
+            if not self.selector.exhausted_said:
+                self.selector.exhausted_said = True
+                log.error(
+                    "%s keeps being rejected (%s) and the vehicle sends no other IMU message: "
+                    "NOT monitoring",
+                    old,
+                    reason,
+                )
+            return
+        log.error("%s keeps being rejected (%s): monitoring %s instead", old, reason, new)
+        self._choose(new)
+        detail = {"status": "source_changed", "source": new, "from": old, "reason": reason}
+        self.emit(Event("stream", self.last_time_usec, detail=detail))
 
     def _first_bad_note(self, kind: str, detail: str) -> None:
         if kind not in self._first_bad:
@@ -301,19 +385,80 @@ class Service:
     def alerts_enabled(self) -> bool:
         """Pipeline events are forwarded: the stream is fast enough, and the vehicle flies
         (unless ``alert_only_airborne`` is off)."""
-        if self.stream.status != vmod.OK:
-            return False
-        return self._flying or not self.cfg.alert_only_airborne
+        return self._withhold_reason(self._now) is None
+
+    def _withhold_reason(self, now: float) -> str | None:
+        """Why an event cannot be forwarded now (None: it can). Reasons in :data:`WAIT_FOR`
+        may pass: such an event waits and is decided again."""
+        st = self.stream.status
+        if st != vmod.OK and not (st == vmod.CHECKING and self.stream.provisional_ok(now)):
+            return TOO_SLOW_REASON if st == vmod.TOO_SLOW else CHECKING_REASON
+        if self.cfg.alert_only_airborne and not self._flying:
+            return NOT_AIRBORNE_REASON
+        return None
 
     def _on_pipeline_events(self, events: list[Event]) -> None:
+        if self._waiting:
+            self._release_waiting(self._now)
         for ev in events:
-            forward = self._alert_open if ev.event == "clear" else self.alerts_enabled
-            if not forward:
-                self.counts["events_held"] += 1
-                log.debug("held (not flying or stream not ok): %s", ev.to_json())
+            if self._waiting:  # keep the order: after the ones already waiting
+                self._wait(ev, self._waiting[-1][1])
                 continue
+            self._decide(ev, self._now)
+
+    def _decide(self, ev: Event, now: float, since: float | None = None) -> bool:
+        """Forward ``ev``, let it wait, or write it withheld. False when it waits."""
+        if ev.event == "clear" and not self._alert_open:
+            # it ends an event that was withheld (or none): withheld as that one was
+            self._withhold(ev, self._last_withheld or NOT_FORWARDED_REASON)
+            return True
+        reason = None if ev.event == "clear" else self._withhold_reason(now)
+        if reason is None:
+            if since is not None:
+                ev = dataclasses.replace(
+                    ev, detail={**ev.detail, "delayed_s": round(now - since, 3)}
+                )
             self._alert_open = ev.event != "clear"
+            self._last_withheld = ""
             self.emit(ev)
+            return True
+        if reason in WAIT_FOR and (since is None or now - since < WAIT_FOR[reason]):
+            if since is None:
+                self._wait(ev, reason, now)
+            return False
+        self._withhold(ev, reason)
+        return True
+
+    def _wait(self, ev: Event, reason: str, now: float | None = None) -> None:
+        if len(self._waiting) >= MAX_WAITING:
+            old, why, _ = self._waiting.popleft()
+            self._withhold(old, why)
+        self._waiting.append((ev, reason, self._now if now is None else now))
+        self.counts["events_waited"] += 1
+        log.info("event waits (%s): %s", reason, ev.to_json())
+
+    def _release_waiting(self, now: float) -> None:
+        """Decide again the events that wait, oldest first; stop at the first that still must."""
+        while self._waiting:
+            ev, _, since = self._waiting[0]
+            if not self._decide(ev, now, since):
+                return
+            self._waiting.popleft()
+
+    def _withhold(self, ev: Event, reason: str) -> None:
+        """Not sent to the vehicle or the ground: written to the alert log (and ``replay
+        --json``) with why, counted per reason."""
+        self._last_withheld = reason
+        ev = dataclasses.replace(ev, detail={**ev.detail, "withheld": reason})
+        if ev.wall_time is None:
+            ev = dataclasses.replace(ev, wall_time=self.wall_clock())
+        self.counts["events_held"] += 1
+        self.withheld[reason] += 1
+        if self.alert_log is not None:
+            self.alert_log.write(ev)
+        log.info("withheld (%s): %s", reason, ev.to_json())
+        if self.event_sink is not None:
+            self.event_sink(ev)
 
     def emit(self, ev: Event) -> Event:
         """Forward one event: STATUSTEXT and FDID_FAULT on every link first (the alert log's
@@ -343,12 +488,14 @@ class Service:
             "required_hz": round(self.min_rate_hz, 2),
             "model_rate_hz": self.pipeline.rate_hz,
         }
+        if self.refusal_reason and status == "too_slow":
+            detail["vehicle_says"] = self.refusal_reason
         self.emit(Event("stream", self.last_time_usec, detail=detail))
 
     def _choose(self, name: str) -> None:
         self._imu_id = IMU_MSG_IDS[name]
         # from now on the scanner need not CRC-check (or return) frames of other ids
-        used = (HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE, self._imu_id)
+        used = (HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE, STATUSTEXT, self._imu_id)
         self.scanner.used_ids = frozenset(used)
         v = self.tracker.vehicle
         log.info(
@@ -418,6 +565,8 @@ class Service:
         if self._imu_id is not None:
             for action in self.stream.poll(now):
                 self._on_stream_action(action, now)
+        if self._waiting:
+            self._release_waiting(now)
         if self._pending_ack is not None and now >= self._pending_ack[0]:
             log.info("no COMMAND_ACK for the rate request: trying REQUEST_DATA_STREAM")
             self._pending_ack = None

@@ -26,6 +26,7 @@ class FakePipeline:
     script: dict[int, list[Event]] = field(default_factory=dict)
     resets: int = 0
     state: str = "filling"
+    channels: tuple[int, ...] | None = None  # what the models read; None: all nine
 
     def push(self, sample: ImuSample) -> list[Event]:
         self.samples.append(sample)
@@ -64,12 +65,18 @@ class VehiclePacker:
         return self.pack(self.m.MAVLink_extended_sys_state_message(0, state))
 
     def highres_imu(
-        self, time_usec: int, accel: tuple[float, float, float] = (0.0, 0.0, -9.81)
+        self,
+        time_usec: int,
+        accel: tuple[float, float, float] = (0.0, 0.0, -9.81),
+        mag: tuple[float, float, float] = (0.2, 0.0, 0.4),
     ) -> bytes:
         msg = self.m.MAVLink_highres_imu_message(
-            time_usec, *accel, 0.01, -0.02, 0.003, 0.2, 0.0, 0.4, 1000.0, 0.0, 0.0, 25.0, 0x1FFF, 0
+            time_usec, *accel, 0.01, -0.02, 0.003, *mag, 1000.0, 0.0, 0.0, 25.0, 0x1FFF, 0
         )
         return self.pack(msg)
+
+    def statustext(self, text: str, severity: int = 4) -> bytes:
+        return self.pack(self.m.MAVLink_statustext_message(severity, text.encode(), 0, 0))
 
     def raw_imu(self, time_usec: int, mavlink1: bool = False) -> bytes:
         msg = self.m.MAVLink_raw_imu_message(time_usec, 0, 0, -1000, 10, -20, 3, 200, 0, 400, 0, 0)
@@ -81,3 +88,12 @@ class VehiclePacker:
 
     def command_ack(self, command: int, result: int = 0) -> bytes:
         return self.pack(self.m.MAVLink_command_ack_message(command, result, 0, 0, 0, 0))
+
+
+def decode_all(chunks: list[bytes]) -> list[Any]:
+    """Every MAVLink message in ``chunks`` (what a fake transport was sent), bad data left out."""
+    mav = dialect.new_mavlink()
+    out: list[Any] = []
+    for c in chunks:
+        out.extend(mav.parse_buffer(c) or [])
+    return [m for m in out if m.get_type() != "BAD_DATA"]

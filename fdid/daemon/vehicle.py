@@ -113,13 +113,29 @@ class ImuSelector:
     """The IMU message to monitor: the configured one, or (``auto``) the best of those the
     vehicle sends (order of :data:`fdid.imu.IMU_SOURCES`) after watching for ``probe_s``.
 
-    When the vehicle sends none, ``poll`` asks for one to be requested, in preference order."""
+    When the vehicle sends none, ``poll`` asks for one to be requested, in preference order. A
+    chosen source whose samples keep being rejected (:meth:`rejected`: ``reject_after`` in a row,
+    or every one for ``reject_after_s``) gives way to the next one the vehicle sends
+    (:meth:`fall_back`), configured or not: a daemon that watches nothing is no use."""
 
-    def __init__(self, configured: str = "auto", probe_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        configured: str = "auto",
+        probe_s: float = 1.0,
+        reject_after: int = 20,
+        reject_after_s: float = 1.0,
+    ) -> None:
         self.configured = configured
         self.probe_s = probe_s
+        self.reject_after = reject_after
+        self.reject_after_s = reject_after_s
         self.source: str | None = None if configured == "auto" else configured
         self.seen: dict[str, int] = {}
+        self.failed: list[str] = []  # sources given up, in order
+        self.reject_note = ""  # why the latest one was given up
+        self.exhausted_said = False
+        self._rejects = 0  # in a row
+        self._first_reject = 0.0
         self._since: float | None = None
         self._next_request = 0
 
@@ -129,6 +145,33 @@ class ImuSelector:
 
     def saw(self, name: str) -> None:
         self.seen[name] = self.seen.get(name, 0) + 1
+
+    def accepted(self) -> None:
+        """A sample of the chosen source was usable."""
+        self._rejects = 0
+
+    def rejected(self, now: float, note: str) -> bool:
+        """A sample of the chosen source was rejected; True when it is time to fall back."""
+        if self._rejects == 0:
+            self._first_reject = now
+        self._rejects += 1
+        self.reject_note = note
+        return self._rejects >= self.reject_after or (
+            self._rejects >= 3 and now - self._first_reject >= self.reject_after_s
+        )
+
+    def fall_back(self) -> str | None:
+        """Give up the chosen source for the best other one seen from the vehicle (None, and
+        the source kept, when there is none)."""
+        cur = self.source
+        others = [s for s in IMU_SOURCES if self.seen.get(s) and s != cur and s not in self.failed]
+        self._rejects = 0
+        if not others:
+            return None
+        if cur is not None:
+            self.failed.append(cur)
+        self.source = others[0]
+        return self.source
 
     def poll(self, now: float) -> tuple[str, str] | None:
         """``("choose", name)`` once a source is chosen, ``("request", name)`` when the vehicle
@@ -205,6 +248,15 @@ class StreamMonitor:
         span = min(self.window_s, now - self._t0) if self.status != NONE else self.window_s
         self._rate = len(a) / span if span > 0 else 0.0
         return self._rate
+
+    def provisional_ok(self, now: float) -> bool:
+        """While still checking: the samples so far, over at least half the check, came at
+        the minimum rate or faster (so an event need not wait for the check to end)."""
+        a = self._arrivals
+        if self.status != CHECKING or len(a) < 2:
+            return False
+        span = a[-1] - a[0]
+        return span >= self.check_s / 2 and (len(a) - 1) / span >= self.min_rate_hz
 
     @property
     def last_rate(self) -> float:
