@@ -1,9 +1,15 @@
-"""``fdid replay FILE.tlog``: the daemon's own message handling and pipeline over a recorded log,
-as fast as it goes; ``--json`` prints the alert log's JSON objects, one a line."""
+"""``fdid replay FILE``: the daemon's own message handling and pipeline over a recorded log, as
+fast as it goes; ``--json`` prints the alert log's JSON objects, one a line.
+
+A ``.tlog`` is fed frame by frame as recorded; an ArduPilot ``.bin`` or a PX4 ``.ulg`` is read
+into a :class:`fdid.recording.Recording` and fed as the MAVLink stream the vehicle would have
+sent (:mod:`fdid.recording.mavlink_stream`). A log whose IMU is too slow for the bundle is said
+plainly, with what to set on the autopilot, and exits with status 3."""
 
 from __future__ import annotations
 
 import argparse
+import re
 import struct
 import sys
 from pathlib import Path
@@ -12,17 +18,27 @@ from typing import Any, TextIO
 from fdid.daemon import config as config_mod
 from fdid.daemon.config import DaemonConfig
 from fdid.errors import DataError
+from fdid.imu import IMU_SOURCES
 
 _STAMP = struct.Struct(">Q")
+EXIT_TOO_SLOW = 3
+_NOTABLE = re.compile(r"thrust|crash|fail|loss|emergency|error|hit ground|not safe", re.I)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("tlog", metavar="FILE.tlog", help="a MAVLink telemetry log")
+    p.add_argument(
+        "file", metavar="FILE", help="a flight log: MAVLink .tlog, ArduPilot .bin or PX4 .ulg"
+    )
     p.add_argument("--json", action="store_true", help="print the events as JSON Lines")
     p.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
     p.add_argument("--config", metavar="FILE", help="the daemon's YAML configuration")
     p.add_argument("--system-id", type=int, metavar="N", help="the vehicle (default: the first)")
-    p.add_argument("--imu-source", metavar="MSG", help="auto (default) or an IMU message name")
+    p.add_argument(
+        "--imu-source",
+        metavar="NAME",
+        help="auto (default: the daemon's choice; the fastest in a .bin/.ulg), an IMU message "
+        "name (.tlog) or a log's source (IMU[1], ACC/GYR[0], sensor_combined, ...)",
+    )
     p.add_argument(
         "--alert-on-ground", action="store_true", help="report also while disarmed or landed"
     )
@@ -37,6 +53,8 @@ class Replay:
 
         self.now = 0.0
         self.out = out
+        self.recording: Any = None  # the .bin/.ulg read, once fed
+        self.log_source = "auto"
         self.service = Service(cfg, pipeline, event_sink=self._print, wall_clock=lambda: self.now)
 
     def _print(self, event: Any) -> None:
@@ -44,8 +62,13 @@ class Replay:
             self.out.write(event.to_json() + "\n")
             self.out.flush()
 
-    def feed_file(self, path: Path) -> int:
-        """All records of the tlog; returns how many frames were read."""
+    def feed_file(self, path: Path, log_source: str = "auto") -> int:
+        """All of a recording: a tlog's records, or a .bin/.ulg as the stream its vehicle would
+        have sent (IMU ``log_source``); returns how many frames were fed."""
+        from fdid.recording import kind_of
+
+        if kind_of(path) != "tlog":
+            return self._feed_recording(path, log_source)
         from fdid.tlog import scan_frames
 
         try:
@@ -64,6 +87,44 @@ class Replay:
         svc.tick(self.now + 0.1)
         return len(frames)
 
+    def _feed_recording(self, path: Path, log_source: str) -> int:
+        from fdid.recording import mavlink_stream, open_recording
+
+        rec = open_recording(path)
+        self.recording, self.log_source = rec, log_source
+        svc = self.service
+        n = 0
+        for stamp_usec, frame in mavlink_stream.frames(rec, log_source):
+            self.now = stamp_usec / 1e6
+            svc.handle_bytes(frame, self.now, True)
+            svc.tick(self.now)
+            n += 1
+        svc.tick(self.now + 0.1)
+        return n
+
+    def too_slow(self) -> bool:
+        """The daemon said the IMU was too slow for the model (a ``too_slow`` stream event)."""
+        return any(
+            e.event == "stream" and (e.detail or {}).get("status") == "too_slow"
+            for e in self.service.events
+        )
+
+    def too_slow_message(self, path: Path) -> str:
+        """What was too slow and what to set on the autopilot to log (or stream) faster."""
+        from fdid.recording import rates
+
+        svc, rec = self.service, self.recording
+        if rec is not None:
+            msg = rates.too_slow(rec, svc.min_rate_hz, self.log_source)
+            if msg is not None:
+                return msg
+        src = svc.selector.source or "IMU"
+        return (
+            f"{path.name}: {src} arrives at {svc.stream.last_rate:.1f} Hz, below the "
+            f"{svc.min_rate_hz:.0f} Hz the model needs: the flight was not monitored. "
+            + rates.how_to_log_faster("tlog" if rec is None else rec.kind, {}, svc.min_rate_hz)
+        )
+
 
 def summary(replay: Replay, path: Path, frames: int) -> str:
     """What a person wants to read after a replay."""
@@ -72,6 +133,9 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
     svc = replay.service
     v = svc.tracker.vehicle
     lines = [f"{path}: {frames} frames"]
+    rec = replay.recording
+    if rec is not None:
+        lines += _recording_lines(rec, replay.log_source)
     if v is None:
         lines.append("  no vehicle heartbeat found")
     else:
@@ -93,21 +157,60 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
     return "\n".join(lines)
 
 
+def _recording_lines(rec: Any, source: str) -> list[str]:
+    """What the reader found in a .bin/.ulg: its IMU sources and rates, the one replayed, motor
+    outputs, arming and landed state, and what the autopilot itself said that matters."""
+    what = {"bin": "ArduPilot dataflash log", "ulg": "PX4 ULog"}.get(rec.kind, rec.kind)
+    chosen = rec.source(source)
+    srcs = ", ".join(f"{n} {r:.1f} Hz" for n, r in rec.sources.items())
+    lines = [f"  log: {what}{' (truncated: read up to the cut)' if rec.truncated else ''}"]
+    lines.append(f"  IMU sources: {srcs}; replayed: {chosen} (as HIGHRES_IMU)")
+    m = rec.motors
+    lines.append(
+        f"  motor outputs: {m.source} {m.rate_hz:.1f} Hz ({m.unit})"
+        if m
+        else "  motor outputs: none"
+    )
+
+    def spans(s: Any) -> str:
+        if s is None:
+            return "not in the log"
+        return (
+            ", ".join(f"{a / 1e6:.1f}-{'end' if b is None else f'{b / 1e6:.1f}'} s" for a, b in s)
+            or "never"
+        )
+
+    lines.append(f"  armed: {spans(rec.armed)}; airborne: {spans(rec.airborne)}")
+    notable = [(t, x) for t, x in rec.messages if _NOTABLE.search(x)]
+    for t, text in notable[:5]:
+        lines.append(f"  autopilot said at t={t / 1e6:.3f} s: {text.strip()}")
+    lines += [f"  note: {n}" for n in rec.notes if not n.startswith("truncated")]
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
     from fdid.daemon.cli_run import load_pipeline
 
+    path = Path(args.file)
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    from fdid.recording import kind_of
+
+    is_tlog = kind_of(path) == "tlog"
+    # a .bin/.ulg is replayed as HIGHRES_IMU of the log's source, which --imu-source names
+    log_source = "auto" if is_tlog or args.imu_source in (None, *IMU_SOURCES) else args.imu_source
     overrides = {
         "models": args.models,
         "system_id": args.system_id,
-        "imu_source": args.imu_source,
+        "imu_source": args.imu_source if is_tlog else None,
         "alert_only_airborne": False if args.alert_on_ground else None,
     }
     cfg = config_mod.load(args.config, overrides)
-    path = Path(args.tlog)
-    if not path.is_file():
-        raise DataError(f"{path}: no such file")
     replay = Replay(cfg, load_pipeline(cfg), sys.stdout if args.json else None)
-    frames = replay.feed_file(path)
+    frames = replay.feed_file(path, log_source)
     if not args.json:
         print(summary(replay, path, frames))
+    if replay.too_slow():
+        print(f"fdid replay: {replay.too_slow_message(path)}", file=sys.stderr)
+        return EXIT_TOO_SLOW
     return 0
