@@ -78,7 +78,7 @@ def test_too_slow_requests_rate_then_says_so_once():
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
     assert texts == ["FDID: IMU 20Hz < 90Hz, NOT MONITORING"]
     # the vehicle answers the request late: the stream becomes fast enough, said once
-    fly(svc, v, 3.0, 200.0, t0=8.05, start_usec=2_000_000)
+    fly(svc, v, 3.0, 200.0, t0=8.05)
     assert [e.detail["status"] for e in svc.events if e.event == "stream"] == [
         "too_slow",
         "resumed",
@@ -95,7 +95,7 @@ def test_alerts_only_while_armed_and_airborne():
     assert pipe.resets == 0
     pipe.samples.clear()
     pipe.script = {400: [FAULT], 500: [CLEAR]}
-    fly(svc, v, 3.0, 200.0, t0=3.0, in_air=True, start_usec=5_000_000)
+    fly(svc, v, 3.0, 200.0, t0=3.0, in_air=True)  # vehicle time goes on
     assert pipe.resets == 1  # becoming airborne starts the pipeline afresh
     assert [e.event for e in svc.events] == ["fault", "clear"]
     assert svc.events[0].wall_time is not None

@@ -23,6 +23,7 @@ from enum import StrEnum
 from typing import Any, Protocol
 
 from fdid import dialect
+from fdid import timeguard as tg
 from fdid.daemon import vehicle as vmod
 from fdid.daemon.alertlog import AlertLog
 from fdid.daemon.config import DaemonConfig
@@ -53,6 +54,14 @@ NOT_FORWARDED_REASON = "its event was not forwarded"
 # and the pipeline starts afresh at take-off, so a fault that persists is found again
 WAIT_FOR = {CHECKING_REASON: 5.0}
 MAX_WAITING = 64
+TIME_WORDS = {
+    tg.REBOOT: "went back (vehicle reboot)",
+    tg.STEP_BACK: "stepped back",
+    tg.STEP_FORWARD: "stepped forward",
+    tg.DUPLICATE: "repeated (duplicate time_usec)",
+    tg.LATE: "out of order (older than the last)",
+    tg.OUTLIERS: "off the stream's time (stray frames)",
+}
 REFUSAL_TEXT_S = 2.0  # a vehicle STATUSTEXT this soon after a refused rate request gives why
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_RAW_SENSORS = 1
@@ -168,6 +177,8 @@ class Service:
         self._waiting: deque[tuple[Event, str, float]] = deque()  # (event, reason, since)
         self._last_withheld = ""
         self._now = 0.0  # the time of the input being handled
+        self.time_guard: tg.TimeGuard[ImuSample] = tg.TimeGuard()
+        self._time_said: set[str] = set()
         self.state = State.WAITING_LINK if link is not None else State.WAITING_VEHICLE
         self.last_time_usec = 0
         self._imu_id: int | None = None
@@ -272,10 +283,47 @@ class Service:
         self.selector.accepted()
         self.counts["imu"] += 1
         self.stream.sample(now)
-        self.last_time_usec = sample.time_usec
-        events = self.pipeline.push(sample)
-        if events:
-            self._on_pipeline_events(events)
+        verdict = self.time_guard.push(sample.time_usec, now, sample)
+        if verdict.what != tg.PASS:
+            self._on_time_verdict(verdict)
+        for s in verdict.samples:
+            self.last_time_usec = s.time_usec
+            events = self.pipeline.push(s)
+            if events:
+                self._on_pipeline_events(events)
+
+    def _on_time_verdict(self, v: tg.Verdict[ImuSample]) -> None:
+        """A sample whose time did not continue the stream: counted; each kind said once (a
+        jump each time), as a log line and a ``stream`` event; a jump restarts the pipeline."""
+        what = v.what
+        if what == tg.HELD:
+            return
+        if what in tg.JUMPS:
+            jump_s = (v.to_usec - v.from_usec) / 1e6
+            log.warning(
+                "IMU time %s: %.6f s → %.6f s (%+.3f s), confirmed by %d samples: "
+                "the pipeline restarts",
+                TIME_WORDS[what],
+                v.from_usec / 1e6,
+                v.to_usec / 1e6,
+                jump_s,
+                len(v.samples),
+            )
+            self.pipeline.reset()
+            self._alert_open = False
+            detail = {"status": "clock", "reason": what, "jump_s": round(jump_s, 6)}
+            self.emit(Event("stream", v.to_usec, detail=detail))
+            return
+        if what in self._time_said:
+            return
+        self._time_said.add(what)
+        log.warning(
+            "IMU samples %s (first at %.6f s): dropped and counted, the stream goes on",
+            TIME_WORDS[what],
+            self.last_time_usec / 1e6,
+        )
+        detail = {"status": "clock", "reason": what}
+        self.emit(Event("stream", self.last_time_usec, detail=detail))
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         if self.tracker.on_heartbeat(msg, now):
@@ -612,6 +660,10 @@ class Service:
         out["junk_bytes"] = st.junk_bytes
         for k in BAD_COUNTERS[5:]:
             out[k] = self.counts[k]
+        g = self.time_guard.counts
+        out["imu_time_duplicate"] = g[tg.DUPLICATE]
+        out["imu_time_late"] = g[tg.LATE]
+        out["imu_time_outliers"] = g[tg.OUTLIERS]
         out["mavlink1"] = st.mavlink1
         return out
 
@@ -626,7 +678,8 @@ class Service:
                 "MAVLink 1 frames on the link: %s (counted)",
                 "decoded" if self.accept_mavlink1 else "dropped (accept_mavlink1: false)",
             )
-        diff = {k: v - self._bad_logged[k] for k, v in counts.items() if v != self._bad_logged[k]}
+        logged = self._bad_logged
+        diff = {k: v - logged.get(k, 0) for k, v in counts.items() if v != logged.get(k, 0)}
         if diff:
             self._next_bad_log = now + self.cfg.stats_log_s
             self._bad_logged = counts
