@@ -108,8 +108,10 @@ def test_cli_flags_override(tmp_path: Path):
 
 
 @pytest.mark.parametrize(
-    "url", ["udpin:0.0.0.0", "udpin:host:port", "http://x:80", "tcp:h:70000", "/dev/ttyS0,fast"]
-)
+    "url",
+    ["udpin:0.0.0.0", "udpin:host:port", "http://x:80", "tcp:h:70000", "/dev/ttyS0,fast",
+     "localhost:99999", "h:14550,57600"],
+)  # fmt: skip
 def test_bad_connection_strings(url: str):
     from fdid.daemon.link import check_url
 
@@ -117,9 +119,21 @@ def test_bad_connection_strings(url: str):
         check_url(url)
 
 
+@pytest.mark.parametrize("word", ["localhost", "nonsense", "ttyAMA0,921600", "192.168.1.2"])
+def test_a_bare_word_is_refused_with_a_suggestion(word: str):
+    """Taken for a serial device, these were retried for ever (issue: --connect localhost)."""
+    from fdid.daemon.link import check_url
+
+    host = word.split(",")[0]
+    with pytest.raises(ConfigError, match=f"did you mean udpout:{host}:14550 or tcp:{host}:5760"):
+        check_url(word)
+
+
 @pytest.mark.parametrize(
-    "url", ["udpin:0.0.0.0:14550", "udpout:127.0.0.1:14550", "tcp:h:5760", "/dev/ttyAMA0,921600"]
-)
+    "url",
+    ["udpin:0.0.0.0:14550", "udpout:127.0.0.1:14550", "tcp:h:5760", "/dev/ttyAMA0,921600",
+     "localhost:14550", "COM3,57600", "/dev/serial/by-id/usb-ArduPilot_fmuv3-if00"],
+)  # fmt: skip
 def test_good_connection_strings(url: str):
     from fdid.daemon.link import check_url
 

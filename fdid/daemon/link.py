@@ -10,6 +10,7 @@ paths print to stdout and miss some losses (a ``tcpin:`` peer closing, a vanishe
 from __future__ import annotations
 
 import logging
+import re
 import socket
 import time
 from collections import deque
@@ -21,6 +22,8 @@ from fdid.errors import ConfigError, LinkError
 
 log = logging.getLogger(__name__)
 
+_WINDOWS_PORT = re.compile(r"COM[0-9]+", re.IGNORECASE)
+_HOST = re.compile(r"[A-Za-z0-9][A-Za-z0-9.\-]*")  # a host name or an IPv4 address
 NETWORK_PREFIXES = ("udpin:", "udpout:", "udpbcast:", "udp:", "tcpin:", "tcp:")
 _MAX_READS = 256  # datagrams or chunks taken per read() before the loop gets a turn
 _CHUNK = 65536
@@ -59,12 +62,21 @@ def check_url(url: str) -> str:
         if not sep or not port.isdigit() or not 0 < int(port) < 65536:
             raise ConfigError(f"connection {url!r}: expected {url.split(':')[0]}:HOST:PORT")
         return url
-    if ":" in url.split(",")[0] and not url.startswith("/"):
+    device, _, baud = url.partition(",")
+    if ":" in device and not device.startswith("/"):
+        _host, _, port = device.rpartition(":")
+        if not baud and _HOST.fullmatch(_host) and port.isdigit() and 0 < int(port) < 65536:
+            return url  # HOST:PORT, which pymavlink opens as udpin:HOST:PORT
         raise ConfigError(
             f"connection {url!r}: unknown scheme (udpin:, udpout:, udpbcast:, tcp:, tcpin:, "
-            "or a serial device like /dev/ttyAMA0,921600)"
+            "HOST:PORT, or a serial device like /dev/ttyAMA0,921600)"
         )
-    _device, _, baud = url.partition(",")
+    if not (device.startswith("/") or _WINDOWS_PORT.fullmatch(device)):
+        raise ConfigError(
+            f"connection {url!r}: not a device path, a scheme or HOST:PORT; did you mean "
+            f"udpout:{device}:14550 or tcp:{device}:5760 (a network autopilot), "
+            "udpin:0.0.0.0:14550 (listen), or /dev/ttyAMA0,921600 (a serial port)?"
+        )
     if baud and not baud.isdigit():
         raise ConfigError(f"connection {url!r}: baud rate {baud!r} is not a number")
     return url
