@@ -1,8 +1,11 @@
 """Campaign recordings as per-flight arrays, through the daemon's own decoding and resampling.
 
-A campaign folder holds ``flight_*.tlog`` with a ``flight_*.json`` label each (firmware-sim's
-``fdid-flight-label/1``). Decoded, resampled flights are cached in ``DIR/.fdid-cache/`` keyed by
-the decoding settings and each tlog's size and mtime, so a second run does not re-parse.
+A campaign folder holds recordings (``.tlog``, ArduPilot ``.bin``, PX4 ``.ulg``: read by
+:mod:`fdid.recording`), each with its label ``NAME.json`` beside it (firmware-sim's
+``fdid-flight-label/1``); a recording without a label is taken as a normal flight, marked
+``unlabelled`` (``FlightData.labelled`` is False) so reports can say so. Decoded, resampled
+flights are cached in ``DIR/.fdid-cache/`` keyed by the decoding settings and each recording's
+size and mtime, so a second run does not re-parse.
 """
 
 from __future__ import annotations
@@ -18,9 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from fdid.airborne import airborne_spans, spans_of_frames
+from fdid.airborne import spans_of_frames
 from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
+from fdid.imu import IMU_SOURCES
+from fdid.recording import SUFFIXES, open_recording
 from fdid.resample import resample_array
 from fdid.tlog import imu_of_frames, read_frames
 from fdid.windows import sliding_windows, window_end_index
@@ -28,6 +33,7 @@ from fdid.windows import sliding_windows, window_end_index
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
 CACHE_VERSION = 2  # 2: with the recording's airborne spans
+UNLABELLED = {"fault": {"kind": "none", "motors": []}, "unlabelled": True}
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
 
@@ -41,7 +47,7 @@ class FlightData:
     time_usec: np.ndarray
     values: np.ndarray
     segment: np.ndarray
-    tlog: Path | None = None  # the recording it was decoded from
+    tlog: Path | None = None  # the recording it was decoded from (.tlog, .bin or .ulg)
     spans: tuple[tuple[int, int | None], ...] | None = None  # its airborne spans, if decoded
 
     def airborne_spans(self) -> list[tuple[int, int | None]]:
@@ -51,7 +57,12 @@ class FlightData:
             return list(self.spans)
         if self.tlog is None:
             raise DataError(f"{self.name}: no recording to read the airborne spans from")
-        return airborne_spans(self.tlog)
+        return open_recording(self.tlog, details=False).gate_spans()
+
+    @property
+    def labelled(self) -> bool:
+        """False for a recording that had no label beside it (taken as normal)."""
+        return not self.label.get("unlabelled", False)
 
     @property
     def fault_class(self) -> FaultClass:
@@ -125,16 +136,28 @@ def _cache_key(source: str, rate_hz: float, tlog: Path) -> str:
     return hashlib.sha256(raw.encode()).hexdigest()[:16]
 
 
+def _cache_path(rec: Path, source: str, rate_hz: float) -> Path:
+    """A tlog's cache file is named by its stem (as it always was), another log's by its whole
+    name (``flight.bin`` and ``flight.ulg`` beside each other)."""
+    stem = rec.stem if rec.suffix.lower() == ".tlog" else rec.name
+    return rec.parent / CACHE_DIR / f"{stem}.{_cache_key(source, rate_hz, rec)}.npz"
+
+
 def _decode_one(args: tuple[str, str, float]) -> str:
-    """Decode one tlog into the cache (worker process); returns the cache file path."""
-    tlog_s, source, rate_hz = args
-    tlog = Path(tlog_s)
-    cache = tlog.parent / CACHE_DIR / f"{tlog.stem}.{_cache_key(source, rate_hz, tlog)}.npz"
+    """Decode one recording into the cache (worker process); returns the cache file path."""
+    rec_s, source, rate_hz = args
+    tlog = Path(rec_s)
+    cache = _cache_path(tlog, source, rate_hz)
     if cache.exists():
         return str(cache)
-    data, frames = read_frames(tlog)  # scanned once for the samples and the gate
-    series = imu_of_frames(data, frames, source, tlog)
-    spans = spans_of_frames(data, frames, source)
+    if tlog.suffix.lower() == ".tlog":
+        data, frames = read_frames(tlog)  # scanned once for the samples and the gate
+        series = imu_of_frames(data, frames, source, tlog)
+        spans = spans_of_frames(data, frames, source)
+    else:  # a .bin/.ulg: its own sources; a MAVLink name means the one replay would stream
+        rec = open_recording(tlog)
+        src = "auto" if source in IMU_SOURCES else source
+        series, spans = rec.imu(src), rec.gate_spans(src)
     t, v, seg = resample_array(series.time_usec, series.values, rate_hz)
     cache.parent.mkdir(exist_ok=True)
     tmp = cache.with_suffix(f".tmp{os.getpid()}.npz")
@@ -144,19 +167,33 @@ def _decode_one(args: tuple[str, str, float]) -> str:
     return str(cache)
 
 
-def list_flights(directory: str | Path) -> list[tuple[Path, Path]]:
-    """(tlog, label) pairs of a campaign folder, sorted; a tlog without its label is an error."""
+def list_flights(directory: str | Path) -> list[tuple[Path, Path | None]]:
+    """(recording, label) pairs of a folder (``.tlog``, ``.bin``, ``.ulg`` in any case), sorted;
+    the label is ``NAME.json`` beside the recording, None where there is none. A single
+    recording file is a folder of one."""
     d = Path(directory)
-    if not d.is_dir():
-        raise DataError(f"{d}: not a campaign folder")
-    pairs = []
-    for tlog in sorted(d.glob("*.tlog")):
-        label = tlog.with_suffix(".json")
-        if not label.exists():
-            raise DataError(f"{tlog}: no label file {label.name} beside it")
-        pairs.append((tlog, label))
+    if d.is_file() and d.suffix.lower() in SUFFIXES:
+        files = [d]
+    elif d.is_dir():
+        files = sorted(p for p in d.iterdir() if p.suffix.lower() in SUFFIXES and p.is_file())
+    else:
+        raise DataError(f"{d}: not a campaign folder or a recording")
+    pairs: list[tuple[Path, Path | None]] = []
+    for rec in files:
+        label = rec.with_suffix(".json")
+        pairs.append((rec, label if label.exists() else None))
     if not pairs:
-        raise DataError(f"{d}: no .tlog recordings")
+        raise DataError(f"{d}: no recordings (.tlog, .bin, .ulg)")
+    unlabelled = [r.name for r, lab in pairs if lab is None]
+    if unlabelled:
+        more = " ..." if len(unlabelled) > 5 else ""
+        log.info(
+            "%s: %d recording(s) without a label, taken as normal flights: %s%s",
+            d,
+            len(unlabelled),
+            ", ".join(unlabelled[:5]),
+            more,
+        )
     return pairs
 
 
@@ -170,6 +207,7 @@ def load_campaign(
     """Every flight of a campaign, decoded (in parallel, cached) and resampled to ``rate_hz``."""
     pairs = list_flights(directory)
     d = Path(directory)
+    d = d.parent if d.is_file() else d
     jobs = [(str(t), source, float(rate_hz)) for t, _ in pairs]
     workers = workers or os.cpu_count() or 1
     todo = [j for j in jobs if not _cached(j)]
@@ -185,10 +223,7 @@ def load_campaign(
     flights = []
     for (tlog, label_path), job in zip(pairs, jobs, strict=True):
         z = np.load(_decode_one(job))
-        try:
-            label = json.loads(label_path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise DataError(f"{label_path}: unreadable label ({e})") from None
+        label = _read_label(label_path)
         spans = tuple((int(a), None if b < 0 else int(b)) for a, b in z["airborne"])
         flights.append(
             FlightData(
@@ -198,11 +233,24 @@ def load_campaign(
     return flights
 
 
+def _read_label(path: Path | None) -> dict[str, Any]:
+    """A flight's label; none: a normal flight, marked unlabelled. A label whose ``fault`` is
+    null (real flights with no onset) counts as no fault."""
+    if path is None:
+        return json.loads(json.dumps(UNLABELLED))
+    try:
+        label = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise DataError(f"{path}: unreadable label ({e})") from None
+    if not isinstance(label, dict):
+        raise DataError(f"{path}: a label must be a JSON object")
+    if label.get("fault") is None:
+        label["fault"] = {"kind": "none", "motors": []}
+    return label
+
+
 def _cached(job: tuple[str, str, float]) -> bool:
-    tlog = Path(job[0])
-    return (
-        tlog.parent / CACHE_DIR / f"{tlog.stem}.{_cache_key(job[1], job[2], tlog)}.npz"
-    ).exists()
+    return _cache_path(Path(job[0]), job[1], job[2]).exists()
 
 
 def _campaign_id(d: Path) -> str:

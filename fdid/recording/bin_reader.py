@@ -52,7 +52,7 @@ def read_bin(path: str | Path) -> Recording:
     if df.truncated:
         log.warning("%s: the log is cut inside its last record: read up to there", p)
         notes.append("truncated: read up to the cut")
-    if not df.by_name.get("FMTU"):
+    if df.count("FMTU") == 0:
         notes.append("no FMTU units in the log: ArduPilot's own units assumed for IMU and MAG")
     streams = _imu_streams(df, notes)
     if not streams:
@@ -100,8 +100,14 @@ def _rank(name: str) -> float:
     return _KIND_ORDER.get(kind, 9) * 100 + int(inst)
 
 
-def _si(df: DataflashLog, msg: str, col: str, recs: np.ndarray, table: dict[str, float],
-        notes: list[str]) -> np.ndarray:  # fmt: skip
+def _si(
+    df: DataflashLog,
+    msg: str,
+    col: str,
+    recs: np.ndarray,
+    table: dict[str, float],
+    notes: list[str],
+) -> np.ndarray:
     """A column in SI by the log's unit for it; a unit fdid cannot convert is a DataError."""
     unit = df.unit(msg, col)
     scale = df.scale(msg, col)
@@ -131,8 +137,12 @@ def _by_instance(df: DataflashLog, base: str) -> list[tuple[str, int, np.ndarray
                 out.append((base, int(i), recs[recs["I"] == i]))
         else:
             out.append((base, 0, recs))
-    numbered = {"IMU": ((2, 1), (3, 2)), "ACC": ((1, 0), (2, 1), (3, 2)),
-                "GYR": ((1, 0), (2, 1), (3, 2)), "MAG": ((2, 1), (3, 2))}  # fmt: skip
+    numbered = {
+        "IMU": ((2, 1), (3, 2)),
+        "ACC": ((1, 0), (2, 1), (3, 2)),
+        "GYR": ((1, 0), (2, 1), (3, 2)),
+        "MAG": ((2, 1), (3, 2)),
+    }
     for suffix, inst in numbered.get(base, ()):
         r = df.records(f"{base}{suffix}")
         if r is not None and all(inst != o[1] for o in out):
@@ -243,8 +253,10 @@ def _params(df: DataflashLog) -> dict[str, float]:
     r = df.records("PARM")
     if r is None:
         return {}
-    return {n.split(b"\0", 1)[0].decode("ascii", "replace"): float(v)
-            for n, v in zip(r["Name"], r["Value"], strict=True)}  # fmt: skip
+    return {
+        n.split(b"\0", 1)[0].decode("ascii", "replace"): float(v)
+        for n, v in zip(r["Name"], r["Value"], strict=True)
+    }
 
 
 def _events(df: DataflashLog) -> list[tuple[int, int]]:
@@ -283,7 +295,11 @@ def _attitude(df: DataflashLog) -> Attitude | None:
     r = df.records("ATT")
     if r is None:
         return None
-    rpy = np.stack([_si(df, "ATT", c, r, _ANGLE, []) for c in ("Roll", "Pitch", "Yaw")], axis=1)
+    try:
+        rpy = np.stack([_si(df, "ATT", c, r, _ANGLE, []) for c in ("Roll", "Pitch", "Yaw")], 1)
+    except DataError as e:  # attitude is an extra: a unit we cannot read leaves it out
+        log.warning("%s", e)
+        return None
     t = df.time_usec("ATT", r)
     o = np.argsort(t, kind="stable")
     return Attitude("ATT", t[o], rpy[o])

@@ -123,8 +123,12 @@ class DataflashLog:
                 continue
             old = self.formats.get(f.type)
             if old is not None and old.length != f.length:
-                log.warning("%s: type %d (%s) redefined with another length: ignored",
-                            self.name, f.type, f.name)  # fmt: skip
+                log.warning(
+                    "%s: type %d (%s) redefined with another length: ignored",
+                    self.name,
+                    f.type,
+                    f.name,
+                )
                 continue
             self.formats[f.type] = f
             self.by_name.setdefault(f.name, f)

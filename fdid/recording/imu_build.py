@@ -44,9 +44,12 @@ def hold(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def series(
-    name: str, time_usec: np.ndarray, accel_mss: np.ndarray, gyro_rads: np.ndarray,
+    name: str,
+    time_usec: np.ndarray,
+    accel_mss: np.ndarray,
+    gyro_rads: np.ndarray,
     mag_gauss: np.ndarray | None = None,
-) -> ImuSeries:  # fmt: skip
+) -> ImuSeries:
     """An :class:`ImuSeries` in time order (stable), rows the daemon would reject (not finite,
     beyond ±16 g, ±2000 °/s, 8 gauss: :func:`fdid.imu.decode_imu`'s limits, or a negative time)
     dropped and counted."""

@@ -63,14 +63,24 @@ def _ticks(t0: int, t1: int, every_s: float, spans: Spans | None) -> np.ndarray:
     return np.unique(np.concatenate([periodic, np.asarray(edges, np.int64)]))
 
 
+def _state_start(rec: Recording, t_imu0: int) -> int:
+    """When the stream starts saying the vehicle's state: where the log's first state is known
+    (a tlog converted to a log knows it from its first HEARTBEAT), not before its first sample."""
+    firsts = [s[0][0] for s in (rec.armed, rec.airborne) if s]
+    return max(t_imu0, min(firsts)) if firsts else t_imu0
+
+
 def _build(rec: Recording, source: str) -> tuple[np.ndarray, bytes, np.ndarray]:
     """Stamps (M,), the frames one after another, and (M + 1,) frame boundaries in the blob."""
     series = rec.imu(source)
     t_imu = series.time_usec
-    t0, t1 = int(t_imu[0]), int(t_imu[-1])
+    t0, t1 = _state_start(rec, int(t_imu[0])), int(t_imu[-1])
     t_hb = _ticks(t0, t1, HEARTBEAT_S, rec.armed)
-    t_ess = (_ticks(t0, t1, EXTENDED_SYS_STATE_S, rec.airborne) if rec.airborne is not None
-             else np.zeros(0, np.int64))  # fmt: skip
+    t_ess = (
+        _ticks(t0, t1, EXTENDED_SYS_STATE_S, rec.airborne)
+        if rec.airborne is not None
+        else np.zeros(0, np.int64)
+    )
     all_t = np.concatenate([t_hb, t_ess, t_imu])
     kind = np.concatenate([np.zeros(len(t_hb)), np.ones(len(t_ess)), np.full(len(t_imu), 2)])
     order = np.lexsort((kind, all_t))  # at one instant: state first, then the sample
@@ -86,8 +96,9 @@ def _build(rec: Recording, source: str) -> tuple[np.ndarray, bytes, np.ndarray]:
         m.seq = int(seq[k])
         base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if a else 0)
         state = MAV_STATE_ACTIVE if a else MAV_STATE_STANDBY
-        sparse.append(common.MAVLink_heartbeat_message(MAV_TYPE_QUADROTOR, ap, base, 0, state, 3)
-                      .pack(m))  # fmt: skip
+        sparse.append(
+            common.MAVLink_heartbeat_message(MAV_TYPE_QUADROTOR, ap, base, 0, state, 3).pack(m)
+        )
     air = _state_at(rec.airborne, t_ess, False)
     for k, a in enumerate(air):
         m.seq = int(seq[len(t_hb) + k])

@@ -33,8 +33,11 @@ def read_tlog(path: str | Path, details: bool = True) -> Recording:
     ids = np.fromiter((f[0] for f in frames), np.int64, len(frames))
     starts = np.fromiter((f[1] for f in frames), np.int64, len(frames))
     stamps = _stamps_usec(data, starts)
-    sources = {s: rate_of(stamps[ids == IMU_MSG_IDS[s]]) for s in IMU_SOURCES
-               if np.any(ids == IMU_MSG_IDS[s])}  # fmt: skip
+    sources = {
+        s: rate_of(stamps[ids == IMU_MSG_IDS[s]])
+        for s in IMU_SOURCES
+        if np.any(ids == IMU_MSG_IDS[s])
+    }
     rec = Recording(
         path=p,
         kind="tlog",
@@ -95,21 +98,26 @@ def _add_details(rec: Recording, data: bytes, frames, ids: np.ndarray, stamps: n
             att_v.append((msg.roll, msg.pitch, msg.yaw))
         elif mid == STATUSTEXT:
             rec.messages.append((t, msg.text))
-    t0 = int(series.time_usec[0])
     if armed_ch:
-        rec.armed = _from_samples(armed_ch, t0)
+        rec.armed = _from_samples(armed_ch)
     if air_ch:
-        rec.airborne = _from_samples(air_ch, t0)
+        rec.airborne = _from_samples(air_ch)
     if servo_t:
         cols = tuple(f"servo{i}_raw" for i in range(1, 17))
-        rec.motors = MotorOutputs("SERVO_OUTPUT_RAW", "pwm_us", np.asarray(servo_t, np.int64),
-                                  np.asarray(servo_v, np.float64), cols)  # fmt: skip
+        rec.motors = MotorOutputs(
+            "SERVO_OUTPUT_RAW",
+            "pwm_us",
+            np.asarray(servo_t, np.int64),
+            np.asarray(servo_v, np.float64),
+            cols,
+        )
     if att_t:
         rec.attitude = Attitude("ATTITUDE", np.asarray(att_t, np.int64), np.asarray(att_v))
 
 
-def _from_samples(samples: list[tuple[int, bool]], t0: int):
-    """Spans of a state sampled by periodic messages (its first sample holds from ``t0``)."""
+def _from_samples(samples: list[tuple[int, bool]]):
+    """Spans of a state sampled by periodic messages, known from the first of them on (as the
+    daemon knows it)."""
     first = samples[0][1]
     changes = [(t, s) for (t, s), (_, prev) in zip(samples[1:], samples, strict=False) if s != prev]
-    return spans_of_changes(changes, first, min(t0, samples[0][0]))
+    return spans_of_changes(changes, first, samples[0][0])

@@ -28,15 +28,35 @@ log = logging.getLogger(__name__)
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 ARMING_STATE_ARMED = 2
 TOPICS = [
-    "sensor_combined", "sensor_accel", "sensor_gyro", "sensor_mag", "vehicle_magnetometer",
-    "actuator_outputs", "actuator_motors", "vehicle_status", "vehicle_land_detected",
+    "sensor_combined",
+    "sensor_accel",
+    "sensor_gyro",
+    "sensor_mag",
+    "vehicle_magnetometer",
+    "actuator_outputs",
+    "actuator_motors",
+    "vehicle_status",
+    "vehicle_land_detected",
     "vehicle_attitude",
-]  # fmt: skip
+]
 NAV_STATES = {
-    0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER", 5: "AUTO_RTL",
-    10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD", 15: "STAB", 17: "AUTO_TAKEOFF",
-    18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET", 20: "AUTO_PRECLAND", 21: "ORBIT",
-}  # fmt: skip
+    0: "MANUAL",
+    1: "ALTCTL",
+    2: "POSCTL",
+    3: "AUTO_MISSION",
+    4: "AUTO_LOITER",
+    5: "AUTO_RTL",
+    10: "ACRO",
+    12: "DESCEND",
+    13: "TERMINATION",
+    14: "OFFBOARD",
+    15: "STAB",
+    17: "AUTO_TAKEOFF",
+    18: "AUTO_LAND",
+    19: "AUTO_FOLLOW_TARGET",
+    20: "AUTO_PRECLAND",
+    21: "ORBIT",
+}
 
 
 def read_ulg(path: str | Path) -> Recording:
@@ -54,8 +74,16 @@ def read_ulg(path: str | Path) -> Recording:
         raise DataError(f"{p}: not a PX4 ULog (no ULog header)")
     try:
         ulog = ULog(str(p), TOPICS)
-    except (ULogException, struct.error, ValueError, IndexError, KeyError, UnicodeDecodeError,
-            TypeError) as e:  # fmt: skip
+    except (
+        ULogException,
+        OSError,
+        struct.error,
+        ValueError,
+        IndexError,
+        KeyError,
+        UnicodeDecodeError,
+        TypeError,
+    ) as e:
         raise DataError(f"{p}: corrupt ULog ({e})") from None
     topics: dict[tuple[str, int], dict[str, np.ndarray]] = {
         (d.name, d.multi_id): d.data for d in ulog.data_list
@@ -84,8 +112,10 @@ def read_ulg(path: str | Path) -> Recording:
         if "nav_state" in st:
             nav = st["nav_state"].astype(int)
             keep = np.r_[True, nav[1:] != nav[:-1]]
-            modes = [(int(a), NAV_STATES.get(int(m), f"nav_state {int(m)}"))
-                     for a, m in zip(t[keep], nav[keep], strict=True)]  # fmt: skip
+            modes = [
+                (int(a), NAV_STATES.get(int(m), f"nav_state {int(m)}"))
+                for a, m in zip(t[keep], nav[keep], strict=True)
+            ]
     else:
         notes.append("no vehicle_status: armed taken as throughout")
     ld = topics.get(("vehicle_land_detected", 0))
@@ -93,8 +123,9 @@ def read_ulg(path: str | Path) -> Recording:
         t = ld["timestamp"].astype(np.int64)
         air = ld["landed"] == 0
         airborne = spans_of_changes(_changes(t, air), bool(air[0]), min(t0, int(t[0])))
-    params = {k: float(v) for k, v in ulog.initial_parameters.items()
-              if isinstance(v, (int, float))}  # fmt: skip
+    params = {
+        k: float(v) for k, v in ulog.initial_parameters.items() if isinstance(v, (int, float))
+    }
     messages = sorted((int(m.timestamp), m.message) for m in ulog.logged_messages)
     return Recording(
         path=p,
@@ -193,16 +224,18 @@ def _motors(topics: dict) -> MotorOutputs | None:
         n = int(np.max(ao["noutputs"])) if "noutputs" in ao and len(ao["noutputs"]) else 0
         cols = [c for c in (f"output[{k}]" for k in range(max(n, 1))) if c in ao]
         vals = np.stack([ao[c].astype(np.float64) for c in cols], axis=1)
-        return MotorOutputs("actuator_outputs", "pwm_us", ao["timestamp"].astype(np.int64), vals,
-                            tuple(cols))  # fmt: skip
+        return MotorOutputs(
+            "actuator_outputs", "pwm_us", ao["timestamp"].astype(np.int64), vals, tuple(cols)
+        )
     am = topics.get(("actuator_motors", 0))
     if am is not None and "control[0]" in am:
         cols = [c for c in (f"control[{k}]" for k in range(12)) if c in am]
         cols = [c for c in cols if np.any(np.isfinite(am[c]))]
         if cols:
             vals = np.stack([am[c].astype(np.float64) for c in cols], axis=1)
-            return MotorOutputs("actuator_motors", "normalised", am["timestamp"].astype(np.int64),
-                                vals, tuple(cols))  # fmt: skip
+            return MotorOutputs(
+                "actuator_motors", "normalised", am["timestamp"].astype(np.int64), vals, tuple(cols)
+            )
     return None
 
 
