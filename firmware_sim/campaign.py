@@ -23,6 +23,7 @@ import numpy as np
 from firmware_sim import __version__
 from firmware_sim.errors import ConfigError
 from firmware_sim.faults import PARTIAL_FACTOR_RANGE, PROP_LOSS_CLASSES, FaultSpec
+from firmware_sim.mavlink_out import OUTPUT_MODES
 from firmware_sim.missions import MISSIONS
 
 KINDS = ("none", "prop_loss", "partial")
@@ -40,6 +41,10 @@ class CampaignSpec:
     duration_s: float = 40.0
     kinds: tuple[str, ...] = KINDS
     missions: tuple[str, ...] = tuple(MISSIONS)
+    outputs: str = "servo"  # motor outputs recorded: none, servo or actuator
+    # their rate from the start, as if the daemon had asked: None the IMU rate, 0 the autopilot's
+    # own default (2 Hz, ArduPilot's RC_CHAN stream)
+    output_hz: float | None = None
 
     def validate(self) -> None:
         if self.flights < 1:
@@ -52,6 +57,18 @@ class CampaignSpec:
             raise ConfigError(f"unknown mission {bad[0] if bad else ''!r}")
         if self.duration_s < 8.0:
             raise ConfigError("campaign flights need at least 8 s (3 s settle, fault, aftermath)")
+        if self.outputs not in OUTPUT_MODES:
+            modes = ", ".join(OUTPUT_MODES)
+            raise ConfigError(f"outputs {self.outputs!r}: expected one of {modes}")
+        hz = self.output_hz
+        if hz is not None and (not 0.0 <= hz <= self.imu_hz or (self.outputs == "none" and hz)):
+            raise ConfigError(f"output rate {hz:g} Hz: expected 0..{self.imu_hz:g} with outputs")
+
+    def start_output_hz(self) -> float | None:
+        """The rate the flights' outputs start at (None: the autopilot's default or no outputs)."""
+        if self.outputs == "none":
+            return None
+        return self.imu_hz if self.output_hz is None else (self.output_hz or None)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -123,7 +140,9 @@ def fly_one(planned: PlannedFlight, spec: CampaignSpec, out: Path) -> dict[str, 
         imu_hz=spec.imu_hz,
     )
     flight = Flight(config)
-    streamer = Streamer(config.imu_hz, flight.physics_hz)
+    streamer = Streamer(
+        config.imu_hz, flight.physics_hz, outputs=spec.outputs, output_hz=spec.start_output_hz()
+    )
     tlog = out / f"{planned.name}.tlog"
     part = tlog.with_suffix(".tlog.part")
     writer = TlogWriter(part)

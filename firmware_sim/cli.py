@@ -124,6 +124,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--record", type=Path, metavar="FILE.tlog", help="record a .tlog and its label FILE.json"
     )
     fly.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    _add_output_args(fly)
+    fly.add_argument(
+        "--esc-hz",
+        type=_positive(float),
+        default=490.0,
+        metavar="N",
+        help="how often the ESCs take a new command, 50..32000 (default 490, ArduPilot's RC_SPEED)",
+    )
+    fly.add_argument(
+        "--boot-usec",
+        type=_non_negative_int,
+        metavar="N",
+        help="vehicle time at the start in us (default: drawn, 15-120 s); e.g. 4294000000 to "
+        "cross SERVO_OUTPUT_RAW's uint32 wrap",
+    )
 
     camp = sub.add_parser(
         "campaign",
@@ -148,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="none,prop_loss,partial",
         help="fault kinds to include, comma-separated (default all)",
     )
+    _add_output_args(camp)
 
     demo = sub.add_parser("demo", help="fly a propeller loss over UDP and show what a GCS sees")
     demo.add_argument("--seed", type=_non_negative_int, help="default: random")
@@ -159,7 +175,48 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--fault", metavar="MOTORS", help="motors to lose, e.g. 1+3 (default random)")
     demo.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
+    demo.add_argument(
+        "--outputs",
+        choices=OUTPUT_CHOICES,
+        default="servo",
+        help="motor outputs the vehicle streams: none, servo (SERVO_OUTPUT_RAW, default) or "
+        "actuator (ACTUATOR_OUTPUT_STATUS, PX4-like); fdid run asks for their rate",
+    )
     return p
+
+
+OUTPUT_CHOICES = ("none", "servo", "actuator")
+
+
+def _add_output_args(parser: argparse.ArgumentParser) -> None:
+    """``--outputs`` and ``--output-hz`` of ``fly`` and ``campaign``."""
+    parser.add_argument(
+        "--outputs",
+        choices=OUTPUT_CHOICES,
+        default="servo",
+        help="motor outputs to stream and record: none (IMU-only), servo (SERVO_OUTPUT_RAW, "
+        "default) or actuator (ACTUATOR_OUTPUT_STATUS, a PX4-like vehicle)",
+    )
+    parser.add_argument(
+        "--output-hz",
+        type=float,
+        metavar="N",
+        help="output message rate from the start, as if a companion computer had asked, up to "
+        "the IMU rate (default: the IMU rate; 0: the autopilot's own default, 2 Hz as "
+        "ArduPilot's RC_CHAN stream)",
+    )
+
+
+def _output_hz(args: argparse.Namespace) -> float | None:
+    """The output rate to start with (None: the autopilot's default), checked."""
+    if args.outputs == "none":
+        if args.output_hz:
+            raise ConfigError("--output-hz needs --outputs servo or actuator")
+        return None
+    hz = args.imu_hz if args.output_hz is None else args.output_hz
+    if hz < 0 or hz > args.imu_hz:
+        raise ConfigError(f"--output-hz {hz:g}: expected 0..{args.imu_hz:g} (the IMU rate)")
+    return hz or None
 
 
 def _fly(args: argparse.Namespace) -> int:
@@ -170,6 +227,7 @@ def _fly(args: argparse.Namespace) -> int:
     from firmware_sim.flight import Flight, FlightConfig
     from firmware_sim.link import open_link
     from firmware_sim.mavlink_out import Streamer, TlogWriter
+    from firmware_sim.motors import MotorConfig
 
     if args.fault:
         fault = parse_prop_loss(args.fault, args.at)
@@ -201,9 +259,18 @@ def _fly(args: argparse.Namespace) -> int:
         imu_hz=args.imu_hz,
         environment=env,
         system_id=args.system_id,
+        motor=MotorConfig(esc_hz=args.esc_hz),
+        boot_time_usec=args.boot_usec,
     )
+    output_hz = _output_hz(args)
     flight = Flight(config)
-    streamer = Streamer(config.imu_hz, flight.physics_hz, system_id=args.system_id)
+    streamer = Streamer(
+        config.imu_hz,
+        flight.physics_hz,
+        system_id=args.system_id,
+        outputs=args.outputs,
+        output_hz=output_hz,
+    )
     link = writer = None
     if args.record:
         if args.record.suffix != ".tlog":
@@ -238,10 +305,12 @@ def _fly(args: argparse.Namespace) -> int:
     f = label["fault"]
     st = label["stats"]
     onset = f"onset {f['onset_s']:.3f} s (time_usec {f['onset_time_usec']})" if f["onset_s"] else ""
+    out = label["outputs"]
+    outputs = f"; {out['message']} at {out['rate_hz']:g} Hz" if out["message"] else "; no outputs"
     print(
         f"flew {label['mission']} for {st['duration_s']:.2f} s, fault {f['label']} {onset}; "
         f"wind {label['wind_ms']:g} m/s, mass {label['mass_kg']:g} kg; "
-        f"{st['imu_samples']} IMU samples at {label['imu_hz']:g} Hz; "
+        f"{st['imu_samples']} IMU samples at {label['imu_hz']:g} Hz{outputs}; "
         f"max tilt {st['max_tilt_deg']:.1f} deg, max tracking error {st['max_track_err_m']:.2f} m"
         + (f"; recorded {args.record}" if args.record else "")
     )
@@ -258,6 +327,8 @@ def _campaign(args: argparse.Namespace) -> int:
         imu_hz=args.imu_hz,
         duration_s=args.duration,
         kinds=kinds,
+        outputs=args.outputs,
+        output_hz=args.output_hz,
     )
     summary = run_campaign(spec, args.out, workers=args.workers)
     print(summary)
@@ -267,7 +338,9 @@ def _campaign(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from firmware_sim.demo import run_demo
 
-    return run_demo(seed=args.seed, port=args.port, fault=args.fault, models=args.models)
+    return run_demo(
+        seed=args.seed, port=args.port, fault=args.fault, models=args.models, outputs=args.outputs
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_sim.motors import MotorConfig, ThrustCurve
 from firmware_sim.rotors import Rotors
 
 GRAVITY_MSS = 9.80665
@@ -53,7 +54,6 @@ class ControllerConfig:
     rate_i: tuple[float, float, float] = (6.0, 6.0, 3.0)
     rate_d: tuple[float, float, float] = (0.5, 0.5, 0.0)
     rate_i_limit: float = 2.0  # rad/s-equivalent cap on the rate integrators
-    idle_throttle: float = 0.08
 
 
 @dataclass
@@ -74,9 +74,10 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 class Mixer:
-    """Quad-X mixer: collective thrust and body torques to four motor thrusts; yaw yields first."""
+    """Quad-X mixer: collective thrust and body torques to four motor thrusts; yaw yields first.
+    It knows the nominal rotors only (their geometry, yaw-to-thrust ratio and full thrust)."""
 
-    def __init__(self, rotors: Rotors) -> None:
+    def __init__(self, rotors: Rotors, max_thrust_n: float | None = None) -> None:
         g = rotors.geometry
         k_yaw = rotors.cp0 * rotors._kq_w2 / (rotors.ct0 * rotors._kt_w2)  # yaw N·m per N of thrust
         a = np.array(
@@ -89,7 +90,7 @@ class Mixer:
         )
         inv = np.linalg.inv(a)
         self._inv = [[float(v) for v in row] for row in inv]
-        self.max_thrust_n = rotors.max_thrust_n()
+        self.max_thrust_n = rotors.max_thrust_n() if max_thrust_n is None else max_thrust_n
 
     def mix(self, thrust_n: float, tx: float, ty: float, tz: float) -> list[float]:
         """Per-motor thrusts within [0, max]; roll/pitch keep priority over collective, and yaw
@@ -150,14 +151,31 @@ class Mixer:
         return out
 
 
-class FlightController:
-    """Cascaded controller; ``update`` returns the four ESC commands (0..1)."""
+def nominal_curve(rotors: Rotors, motor: MotorConfig) -> ThrustCurve:
+    """The autopilot's thrust curve: full thrust is the nominal rotor's steady thrust at
+    ``spin_max`` of the nominal battery voltage."""
+    full = rotors.steady_thrust_n(motor.spin_max * motor.nominal_voltage_v)
+    return ThrustCurve(motor, full)
 
-    def __init__(self, rotors: Rotors, config: ControllerConfig | None = None) -> None:
+
+class FlightController:
+    """Cascaded controller; ``update`` returns the four motor outputs in PWM µs (integers), the
+    mixer's thrusts through the inverse of the *nominal* thrust curve, as an autopilot does."""
+
+    def __init__(
+        self,
+        rotors: Rotors,
+        config: ControllerConfig | None = None,
+        motor: MotorConfig | None = None,
+    ) -> None:
         self.cfg = config or ControllerConfig()
         self.rotors = rotors
-        self.mixer = Mixer(rotors)
-        self._thr = rotors.throttle_coefficients()
+        self.motor = motor or MotorConfig()
+        self.curve = nominal_curve(rotors, self.motor)
+        self.mixer = Mixer(rotors, self.curve.max_thrust_n)
+        self._pwm = self.curve.coefficients
+        self.pwm_arm_us = self.motor.pwm_for_actuator(self.motor.spin_arm)
+        self.pwm_off_us = self.motor.pwm_min_us
         # the input shaper's constants: gain, acceleration and the edge of its linear region
         k = 1.0 / self.cfg.att_input_tc_s
         acc = self.cfg.att_accel_max_rads2
@@ -178,9 +196,14 @@ class FlightController:
         self._yaw_hold = False
         self._yaw_rate_ff = 0.0
 
-    def idle(self) -> list[float]:
-        """Armed on the ground: motors at idle."""
-        c = self.cfg.idle_throttle
+    def idle(self) -> list[int]:
+        """Armed on the ground: motors at ``spin_arm``."""
+        c = self.pwm_arm_us
+        return [c, c, c, c]
+
+    def disarmed(self) -> list[int]:
+        """Disarmed: the PWM minimum (the ESCs stop)."""
+        c = self.pwm_off_us
         return [c, c, c, c]
 
     def update(
@@ -193,8 +216,8 @@ class FlightController:
         rate_body_rads: tuple[float, float, float],
         integrate: bool = True,
         outer_dt: float | None = None,
-    ) -> list[float]:
-        """One control step from the true state; returns the ESC commands.
+    ) -> list[int]:
+        """One control step from the true state; returns the motor outputs (PWM µs).
 
         The position and velocity loops run only when ``sp`` is given (every ``outer_dt``, like an
         autopilot's slower navigation loop); attitude, rate and mixer run every call.
@@ -251,7 +274,7 @@ class FlightController:
         self._yaw_rate_ff = sp.yaw_rate_rads
         self._lift = lift
 
-    def _inner(self, dt, euler_rad, rate_body_rads, integrate) -> list[float]:
+    def _inner(self, dt, euler_rad, rate_body_rads, integrate) -> list[int]:
         c = self.cfg
         phi, theta, psi = euler_rad
         phi_sp, theta_sp, psi_sp = self.attitude_sp
@@ -322,14 +345,15 @@ class FlightController:
         tz = inertia[2] * (kp[2] * er + ri[2] + kd[2] * (fr - (r - prev[2]) * inv_dt) + fr)
         self._prev_rate = [p, q, r]
         t0, t1, t2, t3 = self.mixer.mix(thrust, tx, ty, tz)
-        # the rotors' steady-state throttle for each thrust (Rotors.throttle_for_thrust, inline)
-        a, b, c0 = self._thr
+        # the nominal thrust curve's PWM for each thrust (ThrustCurve.pwm_for_thrust, inline;
+        # the mixer keeps every thrust within 0..max, so no clipping is needed)
+        c0, c1, k1, k2, k3 = self._pwm
         sqrt = math.sqrt
         return [
-            a * t0 + b * sqrt(t0) + c0,
-            a * t1 + b * sqrt(t1) + c0,
-            a * t2 + b * sqrt(t2) + c0,
-            a * t3 + b * sqrt(t3) + c0,
+            int(c0 + c1 * (sqrt(k1 + k2 * t0) + k3 * t0) + 0.5),
+            int(c0 + c1 * (sqrt(k1 + k2 * t1) + k3 * t1) + 0.5),
+            int(c0 + c1 * (sqrt(k1 + k2 * t2) + k3 * t2) + 0.5),
+            int(c0 + c1 * (sqrt(k1 + k2 * t3) + k3 * t3) + 0.5),
         ]
 
 

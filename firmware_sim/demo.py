@@ -15,12 +15,15 @@ IMU sample after the onset less the vehicle time between the two (see
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import re
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +33,31 @@ HOW_TO_GET_MODELS = (
     "`make models` trains and exports it (campaign, `fdid train`, `fdid export --out models`), "
     "or give any exported bundle with --models DIR"
 )
+
+
+OUTPUT_WORDS = {
+    "none": "no motor outputs",
+    "servo": "its motor outputs (SERVO_OUTPUT_RAW)",
+    "actuator": "its motor outputs (ACTUATOR_OUTPUT_STATUS, as PX4)",
+}
+
+
+@contextlib.contextmanager
+def vehicle_outputs(outputs: str) -> Iterator[None]:
+    """Tell the vehicle process, which the chain starts for us and which takes no ``--outputs``
+    of its own, which outputs to stream: through ``$FIRMWARE_SIM_OUTPUTS``, for this block."""
+    from firmware_sim.mavlink_out import OUTPUTS_ENV, output_mode
+
+    output_mode(outputs)  # a bad name fails here, not in the vehicle
+    saved = os.environ.get(OUTPUTS_ENV)
+    os.environ[OUTPUTS_ENV] = outputs
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(OUTPUTS_ENV, None)
+        else:
+            os.environ[OUTPUTS_ENV] = saved
 
 
 def default_models() -> Path:
@@ -112,9 +140,11 @@ def run_demo(
     port: int = 14560,
     fault: str | None = None,
     models: str | Path | None = None,
+    outputs: str = "servo",
 ) -> int:
     """Fly the demo flight through the chain and print what a ground station sees; 0 on success
-    (the chain ran and an alert arrived, whether the identification was right or not)."""
+    (the chain ran and an alert arrived, whether the identification was right or not).
+    ``outputs``: the motor outputs the vehicle streams (none, servo, actuator)."""
     import random
 
     from fdid.bench.loopback import ChainError, FlightSpec, fly, interruptible, motors_text
@@ -139,11 +169,16 @@ def run_demo(
         f"demo: vehicle --udp:{port + 1}--> fdid run ({models_path}) --udp:{port}--> "
         "ground station (this terminal), all on 127.0.0.1"
     )
+    print(f"demo: the vehicle streams {OUTPUT_WORDS[outputs]} beside its IMU")
 
     def ready(seconds: float) -> None:
         out.say("fdid", f"READY=1 after {seconds:.2f} s (link open, models loaded)")
 
-    with tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp, interruptible():
+    with (
+        tempfile.TemporaryDirectory(prefix="fdid-demo-") as tmp,
+        interruptible(),
+        vehicle_outputs(outputs),
+    ):
         try:
             r = fly(
                 spec,

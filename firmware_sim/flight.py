@@ -24,6 +24,7 @@ from firmware_sim.faults import FaultSpec
 from firmware_sim.imu import EARTH_FIELD_NED_GAUSS, ImuModel, ImuSample, ImuSpec, body_from_ned
 from firmware_sim.mavlink_out import Streamer, Telemetry
 from firmware_sim.missions import Mission, make_mission
+from firmware_sim.motors import AVIONICS_CURRENT_A, Battery, MotorConfig, MotorSet
 from firmware_sim.rotors import Rotors, load_bundled
 
 GRAVITY_MSS = 9.80665
@@ -32,7 +33,6 @@ SETTLE_S = 3.0  # hover/tracking statistics start after this much flight
 POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset ...
 POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
 POST_PARTIAL_S = 10.0
-BATTERY_CAPACITY_AH = 5.0
 OUTER_LOOP_HZ = 100.0  # position/velocity loops; attitude, rate and mixer run every physics step
 # MAVLink enums used in telemetry (common.xml)
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
@@ -52,6 +52,8 @@ class FlightConfig:
     environment: Environment | None = None  # overrides the drawn one entirely
     imu_spec: ImuSpec | None = None
     system_id: int = 1
+    motor: MotorConfig = field(default_factory=MotorConfig)  # output stage, ESC, spreads
+    boot_time_usec: int | None = None  # vehicle time at flight start; None: drawn (15-120 s)
 
     def validate(self) -> None:
         lo, hi = IMU_HZ_RANGE
@@ -66,6 +68,9 @@ class FlightConfig:
             raise ConfigError(f"fault onset {onset:g} s: must lie within the flight (0..duration)")
         if not 1 <= self.system_id <= 255:
             raise ConfigError("system id must be 1..255")
+        if self.boot_time_usec is not None and not 0 <= self.boot_time_usec < 2**62:
+            raise ConfigError(f"boot time {self.boot_time_usec} us: expected 0 or more")
+        self.motor.validate()
 
 
 def physics_rate_hz(imu_hz: float) -> float:
@@ -108,7 +113,7 @@ class Flight:
     def __init__(self, config: FlightConfig) -> None:
         config.validate()
         self.config = config
-        seeds = np.random.SeedSequence(config.seed).spawn(7)
+        seeds = np.random.SeedSequence(config.seed).spawn(8)
         rng = [np.random.default_rng(s) for s in seeds]
         self.environment = config.environment or (
             Environment.draw(rng[0], config.wind_ms)
@@ -118,11 +123,18 @@ class Flight:
         self.mission: Mission = make_mission(config.mission, rng[1], config.duration_s)
         self.fault = self._onset(config.fault, rng[2])
         self.boot_usec = int(rng[3].integers(15_000_000, 120_000_000))
+        if config.boot_time_usec is not None:
+            self.boot_usec = config.boot_time_usec
         self.turbulence_seed = int(rng[3].integers(1, 2**31 - 1))
         self.physics_hz = physics_rate_hz(config.imu_hz)
         geometry, params = load_bundled()
-        self.rotors = Rotors(geometry, params)
-        self.controller = FlightController(self.rotors)
+        # the motors as built and the battery: drawn from their own stream, so that adding them
+        # left every other draw of a seed (environment, mission, fault, IMUs, wind) as it was
+        self.motor_set = MotorSet.draw(rng[7], config.motor)
+        self.battery = Battery.draw(rng[7], config.motor)
+        self.rotors = Rotors(geometry, params, self.motor_set)
+        self.controller = FlightController(self.rotors, motor=config.motor)
+        self._outputs_label: dict[str, Any] | None = None
         hover_w = self.rotors.speed_for_thrust(self.environment.mass_kg * GRAVITY_MSS / 4.0)
         self.imus = (
             ImuModel(rng[4], config.imu_hz, hover_w, config.imu_spec, 35.0),
@@ -176,7 +188,22 @@ class Flight:
         end_s = cfg.duration_s
         impact_s: float | None = None
         stop_hold = 0.0
-        throttle = [0.0, 0.0, 0.0, 0.0]
+        # the motor chain: the autopilot's PWM, the ESC's duty (taken at the ESC's own rate) and
+        # the battery's voltage under the last step's load
+        motor = cfg.motor
+        pwm = fc.disarmed()
+        pwm_lo = motor.pwm_min_us
+        duty_per_us = 1.0 / (motor.pwm_max_us - motor.pwm_min_us)
+        duty = [0.0, 0.0, 0.0, 0.0]
+        esc_every_step = motor.esc_hz >= hz
+        esc_period_usec = 1e6 / motor.esc_hz
+        esc_next_usec = 0.0
+        battery = self.battery
+        ocv, r_batt = battery.open_circuit_v, battery.resistance_ohm
+        bus_a = AVIONICS_CURRENT_A
+        volts = ocv - r_batt * bus_a
+        charge_as = 0.0
+        output_rate_hz = streamer.output_rate_hz()
         state = af.state()
         wall0 = time.monotonic()
         step_usec = 1e6 / hz
@@ -189,6 +216,7 @@ class Flight:
         # hot-loop bindings: this loop runs at the physics rate in every campaign flight
         af_step, af_state, set_loads = af.step, af.state, af.set_rotor_loads
         rotor_step, imu_due, send_imu = rotors.step, streamer.imu_due, streamer.send_imu
+        out_due, send_out = streamer.outputs_due, streamer.send_outputs
         fc_update = fc.update
         outer_dt = outer_every * dt
         boot_usec = self.boot_usec
@@ -208,11 +236,11 @@ class Flight:
                 armed = True
                 fc.reset()
             if phase == "ground":
-                throttle = fc.idle() if (mission.on_ground and t > 0.5) else [0.0] * 4
+                pwm = fc.idle() if (mission.on_ground and t > 0.5) else fc.disarmed()
                 if mission.on_ground and t > 0.5:
                     armed = True
             elif armed:
-                throttle = fc_update(
+                pwm = fc_update(
                     dt,
                     mission.setpoint(t) if outer else None,
                     state.pos_ned_m,
@@ -225,10 +253,24 @@ class Flight:
                 if phase == "land" and state.on_ground and abs(state.vel_ned_ms[2]) < 0.3:
                     armed = False
                     stats.landed_s = t
-                    throttle = [0.0] * 4
+                    pwm = fc.disarmed()
             else:
-                throttle = [0.0] * 4
-            set_loads(rotor_step(throttle, dt, state.air_body_ms, state.rate_body_rads))
+                pwm = fc.disarmed()
+            if esc_every_step or k * step_usec >= esc_next_usec:
+                p0, p1, p2, p3 = pwm  # the ESCs are calibrated to the autopilot's PWM range
+                duty = [
+                    (p0 - pwm_lo) * duty_per_us,
+                    (p1 - pwm_lo) * duty_per_us,
+                    (p2 - pwm_lo) * duty_per_us,
+                    (p3 - pwm_lo) * duty_per_us,
+                ]
+                if not esc_every_step:
+                    esc_next_usec += esc_period_usec
+            bus_a = rotors.bus_current_a + AVIONICS_CURRENT_A
+            volts = ocv - r_batt * bus_a
+            rotors.supply_v = volts
+            charge_as += bus_a * dt
+            set_loads(rotor_step(duty, dt, state.air_body_ms, state.rate_body_rads))
             if k % wind_every == 0:
                 af.set_wind_ned(self.wind.at(t))
             af_step()
@@ -252,9 +294,17 @@ class Flight:
                 stats.imu_samples += 1
                 if on_sample is not None:
                     on_sample(t_usec, state, s0, s1)
+            if out_due(t_usec):
+                send_out(t_usec, pwm)
             if k % telemetry_every == 0 and streamer.telemetry_due(t_usec):
-                streamer.send_telemetry(t_usec, self._telemetry(state, phase, armed, t))
+                tel = self._telemetry(state, phase, armed, volts, bus_a)
+                streamer.send_telemetry(t_usec, tel)
             if k % stat_every == 0:
+                battery.drain(charge_as)
+                charge_as = 0.0
+                ocv = battery.open_circuit_v
+                if volts < battery.min_v:
+                    battery.min_v = volts
                 if not math.isfinite(state.pos_ned_m[2] + state.rate_body_rads[0]):
                     raise SimulationError(f"JSBSim state became non-finite at t={t:.3f} s")
                 if k < onset_step:
@@ -282,6 +332,10 @@ class Flight:
             ):
                 break
         stats.end_s = t
+        outputs = streamer.outputs_label()
+        outputs["rate_hz_end"] = outputs["rate_hz"]  # rate requests may have changed it
+        outputs["rate_hz"] = round(output_rate_hz, 6)
+        self._outputs_label = outputs
         return self.label(impact_s)
 
     def _track(self, state: TrueState, phase: str, t: float) -> None:
@@ -302,9 +356,9 @@ class Flight:
         stats.sum_track_err_m += err
         stats.n_track += 1
 
-    def _telemetry(self, state: TrueState, phase: str, armed: bool, t: float) -> Telemetry:
-        current = sum(self.rotors.current_a) + 0.5
-        used = min(1.0, (current * t / 3600.0) / BATTERY_CAPACITY_AH + 0.05)
+    def _telemetry(
+        self, state: TrueState, phase: str, armed: bool, volts: float, current_a: float
+    ) -> Telemetry:
         landed = {
             "ground": LANDED_ON_GROUND,
             "landed": LANDED_ON_GROUND,
@@ -322,10 +376,22 @@ class Flight:
             vel_ned_ms=state.vel_ned_ms,
             euler_rad=state.euler_rad,
             rate_body_rads=state.rate_body_rads,
-            battery_v=16.6 - 0.012 * current - 2.0 * used,
-            battery_a=current,
-            battery_pct=100.0 * (1.0 - used),
+            battery_v=volts,
+            battery_a=current_a,
+            battery_pct=100.0 * self.battery.soc,
         )
+
+    def motors_label(self) -> dict[str, Any]:
+        """The output stage's parameters and each motor's drawn coefficients (motor 1 first)."""
+        m = self.motor_set
+        return {
+            **self.config.motor.as_dict(),
+            "nominal_max_thrust_n": round(self.controller.curve.max_thrust_n, 5),
+            "thrust_factor": list(m.thrust_factor),
+            "torque_factor": list(m.torque_factor),
+            "inertia_factor": list(m.inertia_factor),
+            "time_constant_s": [round(x, 6) for x in self.rotors.time_constants_s()],
+        }
 
     def label(self, impact_s: float | None = None) -> dict[str, Any]:
         """The flight's truth: fault, onset (vehicle time), mission, environment, seed, versions."""
@@ -359,6 +425,9 @@ class Flight:
             "boot_time_usec": self.boot_usec,
             "system_id": self.config.system_id,
             "impact_s": None if impact_s is None else round(impact_s, 4),
+            "outputs": self._outputs_label,
+            "motors": self.motors_label(),
+            "battery": self.battery.as_dict(),
             "stats": self.stats.as_dict(),
             "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
         }

@@ -51,14 +51,6 @@ class ImuSample:
     temperature_degc: float
 
 
-def _quantise(value: float, lsb: float, limit: float) -> float:
-    if value > limit:
-        value = limit
-    elif value < -limit:
-        value = -limit
-    return round(value / lsb) * lsb
-
-
 def body_from_ned(euler_rad: tuple[float, float, float], v: tuple[float, float, float]):
     """Rotate an NED vector into body axes (ZYX Euler angles)."""
     phi, theta, psi = euler_rad
@@ -147,20 +139,32 @@ class ImuModel:
         ab, gb, mb = self.accel_bias, self.gyro_bias, self.mag_bias
         va, vg = s.vib_accel_mss, s.vib_gyro_rads
         f, w_, b = specific_force_mss, rate_rads, field_body_gauss
-        q = _quantise
+        # each channel clipped to its range and rounded to its LSB, written out (no helper call):
+        # this runs 18 times per IMU sample
+        al, gl, ml = ACCEL_RANGE_MSS, GYRO_RANGE_RADS, MAG_RANGE_GAUSS
+        aq, gq, mq = ACCEL_LSB_MSS, GYRO_LSB_RADS, MAG_LSB_GAUSS
+        x0 = f[0] + ab[0] + n[0] + va * v0
+        x1 = f[1] + ab[1] + n[1] + va * v1
+        x2 = f[2] + ab[2] + n[2] + va * v2
         accel = (
-            q(f[0] + ab[0] + n[0] + va * v0, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
-            q(f[1] + ab[1] + n[1] + va * v1, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
-            q(f[2] + ab[2] + n[2] + va * v2, ACCEL_LSB_MSS, ACCEL_RANGE_MSS),
+            round((al if x0 > al else (-al if x0 < -al else x0)) / aq) * aq,
+            round((al if x1 > al else (-al if x1 < -al else x1)) / aq) * aq,
+            round((al if x2 > al else (-al if x2 < -al else x2)) / aq) * aq,
         )
+        x0 = w_[0] + gb[0] + n[3] + vg * v3
+        x1 = w_[1] + gb[1] + n[4] + vg * v4
+        x2 = w_[2] + gb[2] + n[5] + vg * v5
         gyro = (
-            q(w_[0] + gb[0] + n[3] + vg * v3, GYRO_LSB_RADS, GYRO_RANGE_RADS),
-            q(w_[1] + gb[1] + n[4] + vg * v4, GYRO_LSB_RADS, GYRO_RANGE_RADS),
-            q(w_[2] + gb[2] + n[5] + vg * v5, GYRO_LSB_RADS, GYRO_RANGE_RADS),
+            round((gl if x0 > gl else (-gl if x0 < -gl else x0)) / gq) * gq,
+            round((gl if x1 > gl else (-gl if x1 < -gl else x1)) / gq) * gq,
+            round((gl if x2 > gl else (-gl if x2 < -gl else x2)) / gq) * gq,
         )
+        x0 = b[0] + mb[0] + n[6]
+        x1 = b[1] + mb[1] + n[7]
+        x2 = b[2] + mb[2] + n[8]
         mag = (
-            q(b[0] + mb[0] + n[6], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
-            q(b[1] + mb[1] + n[7], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
-            q(b[2] + mb[2] + n[8], MAG_LSB_GAUSS, MAG_RANGE_GAUSS),
+            round((ml if x0 > ml else (-ml if x0 < -ml else x0)) / mq) * mq,
+            round((ml if x1 > ml else (-ml if x1 < -ml else x1)) / mq) * mq,
+            round((ml if x2 > ml else (-ml if x2 < -ml else x2)) / mq) * mq,
         )
         return ImuSample(time_usec, accel, gyro, mag, self.temperature_degc)

@@ -6,6 +6,7 @@ answered with ``COMMAND_ACK`` like a real autopilot."""
 from __future__ import annotations
 
 import logging
+import os
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,6 +15,7 @@ from typing import Any, BinaryIO
 
 from fdid import mav
 from fdid.units import accel_to_mg, gyro_to_mrads, mag_to_mgauss
+from firmware_sim.errors import ConfigError
 from firmware_sim.imu import ImuSample
 
 log = logging.getLogger(__name__)
@@ -47,14 +49,33 @@ LOCAL_POSITION_NED = 32
 SCALED_IMU2 = 116
 HIGHRES_IMU = 105
 EXTENDED_SYS_STATE = 245
+SERVO_OUTPUT_RAW = 36
+ACTUATOR_OUTPUT_STATUS = 375
 IMU_MESSAGES = (RAW_IMU, SCALED_IMU, HIGHRES_IMU, SCALED_IMU2)
 TELEMETRY_MESSAGES = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, ATTITUDE, LOCAL_POSITION_NED)
 HIGHRES_FIELDS = 0x01FF | 0x1000  # accel, gyro, mag and temperature are fresh in every message
+
+# Motor outputs: "servo" is ArduPilot's (and PX4's) SERVO_OUTPUT_RAW, "actuator" a PX4-like
+# vehicle's ACTUATOR_OUTPUT_STATUS instead, "none" a vehicle that streams neither.
+OUTPUT_MODES = {"none": None, "servo": SERVO_OUTPUT_RAW, "actuator": ACTUATOR_OUTPUT_STATUS}
+OUTPUT_NAMES = {
+    SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW",
+    ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS",
+}
+# For a vehicle process started by another program (the demo's), which cannot pass --outputs.
+OUTPUTS_ENV = "FIRMWARE_SIM_OUTPUTS"
+# ArduPilot's RC_CHAN stream group (SERVO_OUTPUT_RAW, RC_CHANNELS): Copter ships SRn_RC_CHAN = 0
+# (nothing until a ground station asks), Plane and Rover 1 Hz, Sub 2 Hz
+# (GCS_MAVLink_Parameters.cpp); the simulated autopilot streams 2 Hz until asked for more.
+RC_CHAN_DEFAULT_HZ = 2.0
+OUTPUT_CHANNELS = 4  # outputs 1-4 are motors 1-4 (ArduPilot SERVOn_FUNCTION 33-36, PX4 Quad-X)
+UINT32_WRAP = 1 << 32  # SERVO_OUTPUT_RAW.time_usec is a uint32: it wraps after 71.6 minutes
 
 # REQUEST_DATA_STREAM groups, as ArduPilot maps them
 DATA_STREAMS = {
     1: (RAW_IMU, SCALED_IMU, HIGHRES_IMU, SCALED_IMU2),  # MAV_DATA_STREAM_RAW_SENSORS
     2: (SYS_STATUS, EXTENDED_SYS_STATE),  # MAV_DATA_STREAM_EXTENDED_STATUS
+    3: (SERVO_OUTPUT_RAW, ACTUATOR_OUTPUT_STATUS),  # MAV_DATA_STREAM_RC_CHANNELS (the one streamed)
     6: (LOCAL_POSITION_NED,),  # MAV_DATA_STREAM_POSITION
     10: (ATTITUDE,),  # MAV_DATA_STREAM_EXTRA1
 }
@@ -67,6 +88,10 @@ MAV_RESULT_UNSUPPORTED = 3
 # tlog timestamps: a fixed epoch plus vehicle time, so recordings are reproducible
 _INF = float("inf")
 TLOG_EPOCH_USEC = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z
+
+
+_ZEROS_13 = (0,) * 13  # SERVO_OUTPUT_RAW servo5..8, port 0, servo9..16 (no function on them)
+_ZEROS_28 = (0.0,) * 28
 
 
 def default_intervals_us(imu_hz: float) -> dict[int, float]:
@@ -94,26 +119,42 @@ def _imu_ints(sample: ImuSample) -> tuple[int, ...]:
 
 
 class TlogWriter:
-    """pymavlink's telemetry-log format: each message preceded by a big-endian uint64 of µs."""
+    """pymavlink's telemetry-log format: each message preceded by a big-endian uint64 of µs.
+
+    Records are gathered in memory and written a megabyte at a time (a file write per message
+    cost a few per cent of a campaign); ``flush`` and ``close`` write what is gathered."""
+
+    FLUSH_BYTES = 1 << 20
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self._f: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
         self._pack = struct.Struct(">Q").pack
+        self._buf = bytearray()
 
     def __call__(self, time_usec: int, buf: bytes) -> None:
-        self._f.write(self._pack(TLOG_EPOCH_USEC + time_usec) + buf)
+        b = self._buf
+        b += self._pack(TLOG_EPOCH_USEC + time_usec)
+        b += buf
+        if len(b) >= self.FLUSH_BYTES:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write out what is gathered."""
+        self._f.write(self._buf)
+        self._buf.clear()
+        self._f.flush()
 
     def close(self) -> None:
-        self._f.close()
+        if not self._f.closed:
+            self.flush()
+            self._f.close()
 
 
 class Framer:
     """MAVLink 2 framing with pymavlink's own message definitions (wire order, struct format,
     CRC extra) and fastcrc; several times quicker than ``msg.pack`` for the hot IMU path, and
     checked against pymavlink's parser in the tests. Signing is not supported here."""
-
-    _HEADER = struct.Struct("<BBBBBBBBBB")
 
     def __init__(self, mav_obj: Any) -> None:
         import fastcrc
@@ -123,43 +164,76 @@ class Framer:
         self._layouts: dict[type, tuple] = {}
 
     def _layout(self, cls: type) -> tuple:
+        """(pack, field order or None, CRC extra byte, the header's last five bytes). The source
+        system and component are read here once: a Streamer never changes them."""
         layout = self._layouts.get(cls)
         if layout is None:
             order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
             identity = order == list(range(len(order)))
-            layout = (cls.unpacker.pack, None if identity else order, cls.crc_extra, cls.id)
+            msg_id = cls.id
+            mav_obj = self.mav
+            tail = bytes(
+                (
+                    mav_obj.srcSystem,
+                    mav_obj.srcComponent,
+                    msg_id & 0xFF,
+                    (msg_id >> 8) & 0xFF,
+                    msg_id >> 16,
+                )
+            )
+            layout = (cls.unpacker.pack, None if identity else order, bytes((cls.crc_extra,)), tail)
             self._layouts[cls] = layout
         return layout
 
     def frame(self, cls: type, *values: Any) -> bytes:
         """Pack ``cls``'s fields (given in declaration order) into one MAVLink 2 frame."""
-        pack, order, crc_extra, msg_id = self._layout(cls)
+        pack, order, crc_extra, tail = self._layouts.get(cls) or self._layout(cls)
         payload = pack(*values) if order is None else pack(*[values[i] for i in order])
         payload = payload.rstrip(b"\x00") or payload[:1]
         mav_obj = self.mav
         seq = mav_obj.seq
         mav_obj.seq = (seq + 1) & 0xFF
-        head = self._HEADER.pack(
-            0xFD,
-            len(payload),
-            0,
-            0,
-            seq,
-            mav_obj.srcSystem,
-            mav_obj.srcComponent,
-            msg_id & 0xFF,
-            (msg_id >> 8) & 0xFF,
-            msg_id >> 16,
-        )
-        body = head + payload
-        crc = self._crc(body[1:] + bytes((crc_extra,)))
-        return body + struct.pack("<H", crc)
+        body = bytes((0xFD, len(payload), 0, 0, seq)) + tail + payload
+        return body + self._crc(body[1:] + crc_extra).to_bytes(2, "little")
+
+    def frame_wire(self, cls: type, *values: Any) -> bytes:
+        """As ``frame``, with the fields given in wire order (``cls.ordered_fieldnames``): no
+        reordering on the hot path of a message whose wire order differs."""
+        pack, _order, crc_extra, tail = self._layouts.get(cls) or self._layout(cls)
+        payload = pack(*values)
+        payload = payload.rstrip(b"\x00") or payload[:1]
+        mav_obj = self.mav
+        seq = mav_obj.seq
+        mav_obj.seq = (seq + 1) & 0xFF
+        body = bytes((0xFD, len(payload), 0, 0, seq)) + tail + payload
+        return body + self._crc(body[1:] + crc_extra).to_bytes(2, "little")
+
+
+def output_mode(outputs: str | None) -> str:
+    """``outputs`` checked; None takes ``$FIRMWARE_SIM_OUTPUTS``, else "servo"."""
+    mode = os.environ.get(OUTPUTS_ENV, "servo") if outputs is None else outputs
+    if mode not in OUTPUT_MODES:
+        raise ConfigError(f"outputs {mode!r}: expected one of {', '.join(OUTPUT_MODES)}")
+    return mode
 
 
 class Streamer:
-    """Packs the vehicle's messages on schedule and hands the bytes to every sink."""
+    """Packs the vehicle's messages on schedule and hands the bytes to every sink.
 
-    def __init__(self, imu_hz: float, max_hz: float, system_id: int = 1, component_id: int = 1):
+    ``outputs`` picks the motor-output message (``OUTPUT_MODES``; None: ``$FIRMWARE_SIM_OUTPUTS``
+    or "servo"), streamed at ``RC_CHAN_DEFAULT_HZ`` unless ``output_hz`` says otherwise (as if a
+    companion computer had asked; None or 0: the default); rate requests may set any rate up to
+    the IMU rate."""
+
+    def __init__(
+        self,
+        imu_hz: float,
+        max_hz: float,
+        system_id: int = 1,
+        component_id: int = 1,
+        outputs: str | None = None,
+        output_hz: float | None = None,
+    ):
         common = mav.common()
         self._m = common
         self.mav = common.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -167,14 +241,29 @@ class Streamer:
         self.system_id = system_id
         self.sinks: list[Sink] = []
         self.defaults = default_intervals_us(imu_hz)
+        self.outputs = output_mode(outputs)
+        self.output_id = OUTPUT_MODES[self.outputs]
+        self._min_interval_us: dict[int, float] = {}
+        if self.output_id is not None:
+            self.defaults[self.output_id] = 1e6 / RC_CHAN_DEFAULT_HZ
+            self._min_interval_us[self.output_id] = 1e6 / imu_hz  # no faster than the IMU
         self.interval_us: dict[int, float] = dict(self.defaults)
-        self._min_interval_us = 1e6 / max_hz
+        self._max_rate_interval_us = 1e6 / max_hz
         self._next_due: dict[int, float] = dict.fromkeys(self.interval_us, 0.0)
         self._imu_next = 0.0
         self._tel_next = 0.0
+        self._out_next = _INF if self.output_id is None else 0.0
+        self._imu_on = list(IMU_MESSAGES)
+        self._tel_on = list(TELEMETRY_MESSAGES)
         self.slack_us = 0.5e6 / max_hz  # a message is due within half a physics step
         self.counts: dict[int, int] = dict.fromkeys(self.interval_us, 0)
         self.commands_seen = 0
+        if output_hz:  # None or 0: the default rate
+            if self.output_id is None:
+                raise ConfigError("an output rate needs outputs (servo or actuator), not none")
+            if not output_hz > 0:
+                raise ConfigError(f"output rate {output_hz:g} Hz: must be positive")
+            self.set_interval(self.output_id, 1e6 / output_hz)
 
     # --- scheduling ----------------------------------------------------------------------------
     def due(self, msg_id: int, t_usec: float) -> bool:
@@ -197,13 +286,52 @@ class Streamer:
         """Whether any low-rate message is due now (cheap; checked every few physics steps)."""
         return t_usec + self.slack_us >= self._tel_next
 
+    def outputs_due(self, t_usec: float) -> bool:
+        """Whether the motor-output message is due now (cheap; checked every physics step)."""
+        return t_usec + self.slack_us >= self._out_next
+
     def _refresh_next(self) -> None:
-        nd, iv = self._next_due, self.interval_us
-        self._imu_next = min([nd[m] for m in IMU_MESSAGES if iv[m] >= 0] or [_INF])
-        self._tel_next = min([nd[m] for m in TELEMETRY_MESSAGES if iv[m] >= 0] or [_INF])
+        """Recompute which messages are on and when each group is next due (after a request)."""
+        iv = self.interval_us
+        self._imu_on = [m for m in IMU_MESSAGES if iv[m] >= 0]
+        self._tel_on = [m for m in TELEMETRY_MESSAGES if iv[m] >= 0]
+        self._refresh_imu()
+        self._refresh_tel()
+        out = self.output_id
+        self._out_next = self._next_due[out] if out is not None and iv[out] >= 0 else _INF
+
+    def _refresh_imu(self) -> None:
+        nd = self._next_due
+        self._imu_next = min([nd[m] for m in self._imu_on]) if self._imu_on else _INF
+
+    def _refresh_tel(self) -> None:
+        nd = self._next_due
+        self._tel_next = min([nd[m] for m in self._tel_on]) if self._tel_on else _INF
+
+    def output_rate_hz(self) -> float:
+        """The motor-output message's rate now (0 when off or not streamed)."""
+        if self.output_id is None or self.interval_us[self.output_id] < 0:
+            return 0.0
+        return 1e6 / self.interval_us[self.output_id]
+
+    def outputs_label(self) -> dict[str, Any]:
+        """What the label says about the output stream."""
+        out = self.output_id
+        return {
+            "mode": self.outputs,
+            "message": None if out is None else OUTPUT_NAMES[out],
+            "msg_id": out,
+            "rate_hz": round(self.output_rate_hz(), 6),
+            "default_rate_hz": 0.0 if out is None else RC_CHAN_DEFAULT_HZ,
+            "channels": list(range(1, OUTPUT_CHANNELS + 1)) if out is not None else [],
+            "port": 0 if out == SERVO_OUTPUT_RAW else None,
+            "units": None if out is None else "us",
+            "sent": 0 if out is None else self.counts.get(out, 0),
+        }
 
     def set_interval(self, msg_id: int, interval_us: float, now_usec: float = 0.0) -> bool:
-        """Apply a rate request: 0 = default, -1 = off, else µs (capped at the physics rate)."""
+        """Apply a rate request: 0 = default, -1 = off, else µs (capped at the physics rate; the
+        motor outputs at the IMU rate)."""
         if msg_id not in self.interval_us:
             return False
         if interval_us == 0:
@@ -211,7 +339,8 @@ class Streamer:
         elif interval_us < 0:
             value = -1
         else:
-            value = max(float(interval_us), self._min_interval_us)
+            floor = self._min_interval_us.get(msg_id, self._max_rate_interval_us)
+            value = max(float(interval_us), floor)
         self.interval_us[msg_id] = value
         self._next_due[msg_id] = now_usec
         self._refresh_next()
@@ -275,7 +404,35 @@ class Streamer:
                 round(imu1.temperature_degc * 100),
             )
             self._write(t_usec, buf, SCALED_IMU2)
-        self._refresh_next()
+        self._refresh_imu()
+
+    def send_outputs(self, t_usec: int, pwm_us: list[int]) -> None:
+        """Emit the motor-output message if due: the PWM the autopilot last wrote to outputs 1-4.
+
+        SERVO_OUTPUT_RAW (port 0) carries µs as ArduPilot does, its uint32 ``time_usec`` wrapping
+        as on the wire. ACTUATOR_OUTPUT_STATUS carries what PX4 puts there: its
+        ``actuator_outputs`` values, which for PWM ESCs are the pulse widths in µs (as floats, not
+        normalised), and ``active`` the number of outputs (PX4 sends its ``noutputs``)."""
+        out = self.output_id
+        if out is None or t_usec + self.slack_us < self._out_next:
+            return
+        interval = self.interval_us[out]  # (booked as due() does; _out_next is INF when off)
+        nxt = self._next_due[out] + interval
+        nxt = nxt if nxt > t_usec else t_usec + interval
+        self._next_due[out] = self._out_next = nxt
+        m = self._m
+        p0, p1, p2, p3 = pwm_us
+        if out == SERVO_OUTPUT_RAW:  # wire order: time, servo1..8, port (0), servo9..16
+            buf = self.framer.frame_wire(
+                m.MAVLink_servo_output_raw_message,
+                t_usec % UINT32_WRAP, p0, p1, p2, p3, *_ZEROS_13,
+            )  # fmt: skip
+        else:
+            buf = self.framer.frame(
+                m.MAVLink_actuator_output_status_message,
+                t_usec, OUTPUT_CHANNELS, float(p0), float(p1), float(p2), float(p3), *_ZEROS_28,
+            )  # fmt: skip
+        self._write(t_usec, buf, out)
 
     def send_telemetry(self, t_usec: int, tel: Telemetry) -> None:
         """Emit whichever of HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, SYS_STATUS and
@@ -327,7 +484,7 @@ class Streamer:
         if self.due(EXTENDED_SYS_STATE, t_usec):
             msg = m.MAVLink_extended_sys_state_message(0, tel.landed_state)
             self._emit(t_usec, msg, EXTENDED_SYS_STATE)
-        self._refresh_next()
+        self._refresh_tel()
 
     # --- input ---------------------------------------------------------------------------------
     def handle(self, msg: Any, t_usec: int) -> None:

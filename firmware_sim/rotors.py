@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.motors import MotorSet
+
 INCH_M = 0.0254
 AIR_DENSITY_KGM3 = 1.225
 HUB_HEIGHT_M = 0.025  # rotor plane above the CG (bundled Propulsion.xml)
@@ -107,14 +109,20 @@ def load_bundled(jsbsim_root: Path | None = None) -> tuple[RotorGeometry, RotorP
 class Rotors:
     """Four brushless motors with fixed-pitch propellers, one state (speed) each.
 
-    ``step`` advances the motor speeds by ``dt`` under the ESC commands and returns the net body
-    force and moment. A lost propeller (``health`` 0) gives no thrust and no torque from the moment
-    it is lost; a damaged one (0 < ``health`` < 1) gives that fraction of thrust and torque.
+    ``step`` advances the motor speeds by ``dt`` under the ESC duty cycles (0..1 of
+    ``supply_v``, the battery's voltage, which the flight loop sets every step) and returns the
+    net body force and moment. A lost propeller (``health`` 0) gives no thrust and no torque from
+    the moment it is lost; a damaged one (0 < ``health`` < 1) gives that fraction of thrust and
+    torque. ``motors`` says how each motor as built differs from nominal (thrust and torque
+    coefficients, rotor inertia); the steady-state relations below are the nominal motor's.
     """
 
-    def __init__(self, geometry: RotorGeometry, params: RotorParams) -> None:
+    def __init__(
+        self, geometry: RotorGeometry, params: RotorParams, motors: MotorSet | None = None
+    ) -> None:
         self.geometry = geometry
         self.params = params
+        self.motors = motors or MotorSet()
         p = params
         self._ke = 1.0 / p.kv_rad_per_vs  # V per rad/s, equal to the torque constant N·m/A
         d = p.diameter_m
@@ -128,6 +136,15 @@ class Rotors:
         self.current_a = [0.0, 0.0, 0.0, 0.0]
         self.health = [1.0, 1.0, 1.0, 1.0]
         self.phase_rad = [0.0, 0.0, 0.0, 0.0]  # blade angle of each propeller (vibration phase)
+        self.supply_v = p.max_volts_v  # what a duty of 1 puts across the motor
+        self.bus_current_a = 0.0  # the motors' draw from the battery (duty x motor current)
+        m = self.motors
+        self._kt_i = [f * self._kt_w2 for f in m.thrust_factor]
+        self._kq_i = [f * self._kq_w2 for f in m.torque_factor]
+        self.inertia_i = [f * p.inertia_kgm2 for f in m.inertia_factor]
+        self._inv_inertia_i = [1.0 / j for j in self.inertia_i]
+        dirs = geometry.yaw_dir
+        self._spin_inertia_i = [d * j for d, j in zip(dirs, self.inertia_i, strict=True)]
         # steady-state command for a thrust T: A*T + B*sqrt(T) + C (see throttle_for_thrust)
         inv_k = 1.0 / (self.ct0 * self._kt_w2)
         vmax = p.max_volts_v
@@ -153,17 +170,33 @@ class Rotors:
 
     def max_thrust_n(self) -> float:
         """Steady-state thrust of one healthy rotor at full command in still air."""
+        return self.steady_thrust_n(self.params.max_volts_v)
+
+    def steady_thrust_n(self, volts: float) -> float:
+        """Steady-state thrust of the nominal rotor in still air with ``volts`` across it."""
         p = self.params
         a = p.resistance_ohm * self.cp0 * self._kq_w2 / self._ke
         b = self._ke
-        c = p.resistance_ohm * p.no_load_current_a - p.max_volts_v
+        c = p.resistance_ohm * p.no_load_current_a - volts
+        if c >= 0.0:
+            return 0.0
         w = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
         return self.ct0 * self._kt_w2 * w * w
 
+    def time_constants_s(self, speed_rads: float | None = None) -> list[float]:
+        """Each motor's speed time constant about ``speed_rads`` (default: the nominal hover):
+        its rotor inertia over d(drag torque - drive torque)/d(speed)."""
+        w = self.hover_speed_rads if speed_rads is None else speed_rads
+        back_emf = self._ke * self._ke / self.params.resistance_ohm
+        return [
+            j / (back_emf + 2.0 * kq * self.cp0 * w)
+            for j, kq in zip(self.inertia_i, self._kq_i, strict=True)
+        ]
+
     def set_hover(self, total_thrust_n: float) -> None:
-        """Start the rotors at the speed that carries ``total_thrust_n`` (an airborne start)."""
-        w = self.speed_for_thrust(total_thrust_n / 4.0)
-        self.speed_rads = [w, w, w, w]
+        """Start the rotors at the speeds that carry ``total_thrust_n`` (an airborne start)."""
+        t = max(total_thrust_n, 0.0) / 4.0
+        self.speed_rads = [math.sqrt(t / (self.ct0 * k)) for k in self._kt_i]
 
     # --- dynamics ------------------------------------------------------------------------------
     def step(
@@ -173,13 +206,19 @@ class Rotors:
         air_body_ms: tuple[float, float, float],
         rate_body_rads: tuple[float, float, float],
     ) -> tuple[float, float, float, float, float, float]:
-        """Advance by ``dt``; return (fx, fy, fz, mx, my, mz), N and N·m about the CG, body axes."""
+        """Advance by ``dt`` under the duty cycles ``throttle`` (0..1); return (fx, fy, fz, mx,
+        my, mz), N and N·m about the CG, body axes."""
         p = self.params
         g = self.geometry
         ke = self._ke
         r_ohm = p.resistance_ohm
         i0 = p.no_load_current_a
-        vmax = p.max_volts_v
+        vmax = self.supply_v
+        kt_i, kq_i, inv_inertia_i = self._kt_i, self._kq_i, self._inv_inertia_i
+        healths, speeds, thrusts = self.health, self.speed_rads, self.thrust_n
+        currents, phases = self.current_a, self.phase_rad
+        xs, ys, dirs, spin_h = g.x_m, g.y_m, g.yaw_dir, self._spin_inertia_i
+        bus = 0.0
         ct3, ct2, ct1, ct0 = p.ct_poly
         cp3, cp2, cp1, cp0 = p.cp_poly
         u, v, w_air = air_body_ms
@@ -190,17 +229,17 @@ class Rotors:
         speed_sum = 0.0
         h_rotor = 0.0  # net rotor angular momentum about body z
         for i in range(4):
-            health = self.health[i]
-            w = self.speed_rads[i]
+            health = healths[i]
+            w = speeds[i]
             cmd = throttle[i]
             cmd = 0.0 if cmd < 0.0 else (1.0 if cmd > 1.0 else cmd)
             volts = cmd * vmax
             current = (volts - ke * w) / r_ohm
             if health <= 0.0:
                 # propeller gone: no load, no thrust, no torque; the bare motor is not modelled
-                self.speed_rads[i] = 0.0
-                self.thrust_n[i] = 0.0
-                self.current_a[i] = 0.0
+                speeds[i] = 0.0
+                thrusts[i] = 0.0
+                currents[i] = 0.0
                 continue
             if inflow > 0.0 and w > 1.0:  # advance ratio J > 0: less thrust and power
                 jr = inflow * two_pi_over_d / w
@@ -211,22 +250,27 @@ class Rotors:
             else:
                 ct, cp = ct0, cp0
             w2 = w * w
-            thrust = health * ct * self._kt_w2 * w2
-            drag_torque = health * cp * self._kq_w2 * w2
+            thrust = health * ct * kt_i[i] * w2
+            drag_torque = health * cp * kq_i[i] * w2
             drive = ke * (current - (i0 if w > 0.0 else 0.0))
-            w_new = w + dt * (drive - drag_torque) / p.inertia_kgm2
-            self.phase_rad[i] = (self.phase_rad[i] + w * dt) % TWO_PI
-            self.speed_rads[i] = w_new if w_new > 0.0 else 0.0
-            self.thrust_n[i] = thrust
-            self.current_a[i] = current if current > 0.0 else 0.0
+            w_new = w + dt * (drive - drag_torque) * inv_inertia_i[i]
+            phases[i] = (phases[i] + w * dt) % TWO_PI
+            speeds[i] = w_new if w_new > 0.0 else 0.0
+            thrusts[i] = thrust
+            if current > 0.0:
+                currents[i] = current
+                bus += cmd * current
+            else:
+                currents[i] = 0.0
             # thrust acts along -z at the hub: moment r x F with F = (0, 0, -T)
             fz -= thrust
-            mx -= g.y_m[i] * thrust
-            my += g.x_m[i] * thrust
+            mx -= ys[i] * thrust
+            my += xs[i] * thrust
             # the body feels the reaction of the motor's drive torque
-            mz += g.yaw_dir[i] * health * drive
+            mz += dirs[i] * health * drive
             speed_sum += health * w
-            h_rotor -= g.yaw_dir[i] * p.inertia_kgm2 * w
+            h_rotor -= spin_h[i] * w
+        self.bus_current_a = bus
         # rotor (H-force) drag against the in-plane airflow, at hub height above the CG
         drag_gain = p.drag_n_per_ms * speed_sum / (4.0 * self.hover_speed_rads)
         fx = -drag_gain * u

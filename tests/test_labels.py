@@ -18,6 +18,7 @@ ALLOWED_TYPES = {
     "EXTENDED_SYS_STATE",
     "ATTITUDE",
     "LOCAL_POSITION_NED",
+    "SERVO_OUTPUT_RAW",  # the autopilot's motor outputs: commands, never the fault's truth
     *IMU_TYPES,
 }
 

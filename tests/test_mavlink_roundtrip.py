@@ -20,7 +20,7 @@ from firmware_sim.imu import (
     MAG_LSB_GAUSS,
     body_from_ned,
 )
-from firmware_sim.mavlink_out import IMU_MESSAGES, Streamer, TlogWriter
+from firmware_sim.mavlink_out import IMU_MESSAGES, RC_CHAN_DEFAULT_HZ, Streamer, TlogWriter
 
 DURATION_S = 3.0
 IMU_HZ = 200.0
@@ -91,7 +91,10 @@ def test_message_counts(records):
         assert abs(counts[kind] - IMU_HZ * DURATION_S) <= 2, (kind, counts[kind])
     assert 2 <= counts["HEARTBEAT"] <= 4
     assert abs(counts["ATTITUDE"] - 50 * DURATION_S) <= 2
+    # the motor outputs at ArduPilot's RC_CHAN rate until a companion computer asks for more
+    assert abs(counts["SERVO_OUTPUT_RAW"] - RC_CHAN_DEFAULT_HZ * DURATION_S) <= 1
     assert set(counts) <= {
+        "SERVO_OUTPUT_RAW",
         "HEARTBEAT",
         "SYS_STATUS",
         "EXTENDED_SYS_STATE",
