@@ -84,6 +84,10 @@ reconnect_max_s: 30.0
 # UDP receive buffer in bytes (absorbs bursts and floods of other traffic).
 udp_rcvbuf_bytes: 4194304
 
+# udpin: links reply (heartbeat, alerts) to the senders of a valid MAVLink frame, at most this
+# many; the one heard from longest ago is dropped first.
+max_peers: 8
+
 # Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
 # and logged at most this often, in seconds.
 stats_log_s: 10.0

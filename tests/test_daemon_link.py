@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from fdid.daemon.link import FakeTransport, Link, LinkLost, MavTransport
+from fdid.daemon.link import FakeTransport, Link, LinkLost, MavTransport, PeerList
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -42,10 +42,54 @@ def test_udpin_reads_datagrams_and_answers_the_peer():
         while len(chunks) < 2 and time.monotonic() < deadline:
             chunks += link.read(time.monotonic())
         assert chunks == [b"one", b"two"]  # one chunk per datagram
+        link.write(b"nothing")  # not a MAVLink frame: the sender is not replied to
+        link.valid_from(1)  # ... until the service finds a valid frame in what it sent
         link.write(b"back")
         assert peer.recv(100) == b"back"
     finally:
         peer.close()
+        link.close()
+
+
+def test_peer_list_keeps_the_most_recent_senders():
+    peers = PeerList(3)
+    assert [peers.heard(a) for a in "abc"] == [(True, None)] * 3
+    assert peers.heard("a") == (False, None)  # heard again: now the most recent
+    assert peers.heard("d") == (True, "b")  # b was heard longest ago
+    assert list(peers) == ["c", "a", "d"] and peers.dropped == 1
+
+
+def test_random_datagrams_from_new_ports_do_not_become_peers():
+    """Random bytes from a new source port each time once grew the reply list without bound
+    (16,000 peers in 12 s, every alert sent to each); only a valid frame's sender is a peer."""
+    from fdid.daemon.config import DaemonConfig
+    from fdid.daemon.service import Service
+    from fdid.daemon.testing import FakePipeline, VehiclePacker
+
+    port = free_port(socket.SOCK_DGRAM)
+    link = Link(f"udpin:127.0.0.1:{port}", max_peers=4)
+    svc = Service(DaemonConfig(connect=link.url, heartbeat_hz=0), FakePipeline(), link)
+    link.poll(0.0)
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(60)]
+    v = VehiclePacker()
+    try:
+        rng = __import__("random").Random(1)
+        for s in socks[:50]:  # garbage, each from its own port
+            s.sendto(bytes(rng.randrange(256) for _ in range(40)), ("127.0.0.1", port))
+        for s in socks[50:]:  # ten valid senders: the last four are kept
+            s.sendto(v.heartbeat(), ("127.0.0.1", port))
+            time.sleep(0.002)
+        deadline = time.monotonic() + 3
+        while svc.scanner.stats.frames < 10 and time.monotonic() < deadline:
+            svc._wait_and_read([link], time.monotonic)
+        peers = link.transport.peers
+        assert svc.scanner.stats.frames == 10
+        assert len(peers) == 4 and peers.dropped == 6
+        assert {p[1] for p in peers} == {s.getsockname()[1] for s in socks[56:]}
+        assert link.transport.conn.clients == set(peers)
+    finally:
+        for s in socks:
+            s.close()
         link.close()
 
 

@@ -112,7 +112,9 @@ def serve(cfg: DaemonConfig, pipeline: Any) -> int:
     alert_log = AlertLog(path) if path is not None else None
 
     def link(url: str) -> Link:
-        return Link(url, None, cfg.reconnect_min_s, cfg.reconnect_max_s, cfg.udp_rcvbuf_bytes)
+        return Link(
+            url, None, cfg.reconnect_min_s, cfg.reconnect_max_s, cfg.udp_rcvbuf_bytes, cfg.max_peers
+        )
 
     service = Service(
         cfg,

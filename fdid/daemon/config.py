@@ -44,6 +44,7 @@ class DaemonConfig:
     reconnect_min_s: float = 0.5  # first back-off after a lost link
     reconnect_max_s: float = 30.0  # longest back-off
     udp_rcvbuf_bytes: int = 4 * 1024 * 1024  # socket receive buffer (absorbs bursts and floods)
+    max_peers: int = 8  # udpin: senders of a valid frame replied to (the least recent dropped)
     stats_log_s: float = 10.0  # bad-input counters are logged at most this often
 
     def validate(self) -> DaemonConfig:
@@ -55,6 +56,8 @@ class DaemonConfig:
             raise ConfigError(
                 f"imu_source: {self.imu_source!r} is not one of auto, {', '.join(IMU_SOURCES)}"
             )
+        if self.max_peers < 1:
+            raise ConfigError(f"max_peers: {self.max_peers} must be at least 1")
         if self.ort_threads < 1:
             raise ConfigError(f"ort_threads: {self.ort_threads} must be at least 1")
         if isinstance(self.min_imu_rate_hz, str):
@@ -123,6 +126,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "reconnect_min_s": ("float",),
     "reconnect_max_s": ("float",),
     "udp_rcvbuf_bytes": ("int",),
+    "max_peers": ("int",),
     "stats_log_s": ("float",),
 }
 _WORDS = {

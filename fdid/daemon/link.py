@@ -13,7 +13,7 @@ import logging
 import re
 import socket
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -82,12 +82,44 @@ def check_url(url: str) -> str:
     return url
 
 
+class PeerList:
+    """The addresses a ``udpin:`` link replies to: only senders of a valid MAVLink frame, at
+    most ``max_peers``, the one heard from longest ago dropped first (random datagrams from new
+    source ports must not grow the list, nor the cost of every alert)."""
+
+    def __init__(self, max_peers: int = 8) -> None:
+        self.max_peers = max(1, max_peers)
+        self._peers: OrderedDict[Any, None] = OrderedDict()
+        self.dropped = 0
+
+    def heard(self, addr: Any) -> tuple[bool, Any]:
+        """``addr`` sent a valid frame: (it is new, the address it pushed out or None)."""
+        peers = self._peers
+        if addr in peers:
+            peers.move_to_end(addr)
+            return False, None
+        peers[addr] = None
+        if len(peers) > self.max_peers:
+            old, _ = peers.popitem(last=False)
+            self.dropped += 1
+            return True, old
+        return True, None
+
+    def __iter__(self):
+        return iter(self._peers)
+
+    def __len__(self) -> int:
+        return len(self._peers)
+
+
 class MavTransport:
     """One endpoint opened by ``mavutil.mavlink_connection``; raw bytes in and out."""
 
-    def __init__(self, url: str, rcvbuf_bytes: int = 0) -> None:
+    def __init__(self, url: str, rcvbuf_bytes: int = 0, max_peers: int = 8) -> None:
         check_url(url)
         self.name = url
+        self.peers = PeerList(max_peers)
+        self.sources: list[Any] = []  # the sender of each chunk of the last read (udp)
         self.kind = _kind(url)
         self.datagram = self.kind == "udp"
         mavutil = mav.mavutil()
@@ -130,7 +162,7 @@ class MavTransport:
         out: list[bytes] = []
         conn = self.conn
         recvfrom = conn.port.recvfrom
-        clients = conn.clients
+        sources = self.sources = []
         for _ in range(_MAX_READS):
             try:
                 data, addr = recvfrom(_CHUNK)
@@ -138,15 +170,35 @@ class MavTransport:
                 break  # nothing more, or a udpout: peer that is not there (yet)
             except OSError as e:
                 raise LinkLost(f"{self.name}: {e.strerror or e}") from None
-            if conn.udp_server:
-                if addr not in clients:
-                    clients.add(addr)
-                    conn.clients_last_alive[addr] = time.time()
-                    log.info("%s: peer %s:%s", self.name, *addr[:2])
-            elif conn.broadcast:
+            if conn.broadcast and not conn.udp_server:
                 conn.last_address = addr
+            sources.append(addr)
             out.append(data)
         return out
+
+    def valid_from(self, index: int) -> None:
+        """Chunk ``index`` of the last read held a valid frame: its sender (``udpin:``) becomes
+        a peer that alerts and heartbeats go to (see :class:`PeerList`)."""
+        conn = self.conn
+        if self.kind != "udp" or not conn.udp_server or index >= len(self.sources):
+            return
+        addr = self.sources[index]
+        new, old = self.peers.heard(addr)
+        conn.clients_last_alive[addr] = time.time()
+        if not new:
+            return
+        conn.clients.add(addr)
+        log.info("%s: peer %s:%s", self.name, *addr[:2])
+        if old is not None:
+            conn.clients.discard(old)
+            conn.clients_last_alive.pop(old, None)
+            log.info(
+                "%s: peer %s:%s dropped (more than %d; %d dropped so far)",
+                self.name,
+                *old[:2],
+                self.peers.max_peers,
+                self.peers.dropped,
+            )
 
     def _read_serial(self) -> list[bytes]:
         port = self.conn.port
@@ -243,9 +295,10 @@ class Link:
         min_backoff_s: float = 0.5,
         max_backoff_s: float = 30.0,
         rcvbuf_bytes: int = 0,
+        max_peers: int = 8,
     ) -> None:
         self.url = check_url(url) if opener is None else url
-        self._opener: Opener = opener or (lambda u: MavTransport(u, rcvbuf_bytes))
+        self._opener: Opener = opener or (lambda u: MavTransport(u, rcvbuf_bytes, max_peers))
         self.min_backoff_s = min_backoff_s
         self.max_backoff_s = max_backoff_s
         self.transport: Transport | None = None
@@ -300,6 +353,12 @@ class Link:
     def write(self, data: bytes) -> None:
         if self.transport is not None:
             self.transport.write(data)
+
+    def valid_from(self, index: int) -> None:
+        """Chunk ``index`` of the last read held a valid frame (its sender may be replied to)."""
+        valid_from = getattr(self.transport, "valid_from", None)
+        if valid_from is not None:
+            valid_from(index)
 
     def fileno(self) -> int | None:
         return self.transport.fileno() if self.transport is not None else None

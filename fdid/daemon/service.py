@@ -787,9 +787,13 @@ class Service:
                 self.counts["alert_link_bytes"] += sum(len(c) for c in chunks)
                 continue
             datagram = lk.datagram
-            for chunk in chunks:
+            stats = self.scanner.stats
+            for i, chunk in enumerate(chunks):
+                frames = stats.frames
                 try:
                     self.handle_bytes(chunk, now, datagram)
+                    if datagram and stats.frames > frames:  # a CRC-checked frame
+                        lk.valid_from(i)  # only a sender of a valid frame is replied to
                 except Exception:  # a bug must not take the watch down; it is logged
                     self.counts["internal_errors"] += 1
                     if now >= self._next_error_log:
