@@ -148,8 +148,15 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
     )
     bad = {k: n for k, n in svc.bad_counts().items() if n}
     lines.append("  input: " + (", ".join(f"{k} {n}" for k, n in bad.items()) or "all clean"))
-    held = svc.counts["events_held"]
-    lines.append(f"  events: {len(svc.events)}" + (f" ({held} held: not flying)" if held else ""))
+    suspect = svc.counts["imu_suspect"]
+    if suspect:
+        which = ", ".join(svc.suspect_fields) or "?"
+        lines.append(f"  kept with implausible fields the models do not read: {suspect} ({which})")
+    if svc.selector.failed:
+        given_up = ", ".join(svc.selector.failed)
+        lines.append(f"  IMU sources given up (kept being rejected): {given_up}")
+    held = ", ".join(f"{n} {why}" for why, n in svc.withheld.items())
+    lines.append(f"  events: {len(svc.events)}" + (f" (withheld: {held})" if held else ""))
     t0 = None
     for ev in svc.events:
         t0 = ev.time_usec if t0 is None else t0

@@ -388,6 +388,12 @@ class Service:
             self._refused_until = now + REFUSAL_TEXT_S
             self._request_data_stream()
 
+    @property
+    def suspect_fields(self) -> list[str]:
+        """The fields the models do not read that looked wrong (e.g. "HIGHRES_IMU magnetic
+        field")."""
+        return list(self._imu_decoder.suspect_notes)
+
     def _note_suspect(self) -> None:
         """Fields the models do not read that look wrong: counted, each kind said once."""
         dec = self._imu_decoder
