@@ -16,7 +16,7 @@ from fdid.errors import FdidError
 # sub-command → module with ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("fdid.daemon.cli_run", "watch a live MAVLink link and alert on propeller faults"),
-    "replay": ("fdid.daemon.cli_replay", "run the daemon's pipeline over a recorded .tlog, .bin or .ulg"),
+    "replay": ("fdid.daemon.cli_replay", "run the daemon's pipeline over a .tlog, .bin or .ulg"),
     "train": ("fdid.learn.cli_train", "train the detector and the classifier on campaigns"),
     "export": ("fdid.learn.cli_export", "export a trained checkpoint as an ONNX model bundle"),
     "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
