@@ -139,6 +139,16 @@ class TlogWriter:
         if len(b) >= self.FLUSH_BYTES:
             self.flush()
 
+    def write_batch(self, time_usec: int, bufs: list[bytes]) -> None:
+        """Several messages of one instant (one timestamp packed for all)."""
+        b = self._buf
+        stamp = self._pack(TLOG_EPOCH_USEC + time_usec)
+        for buf in bufs:
+            b += stamp
+            b += buf
+        if len(b) >= self.FLUSH_BYTES:
+            self.flush()
+
     def flush(self) -> None:
         """Write out what is gathered."""
         self._f.write(self._buf)
@@ -359,10 +369,23 @@ class Streamer:
         for sink in self.sinks:
             sink(t_usec, buf)
 
+    def _write_batch(self, t_usec: int, bufs: list[bytes]) -> None:
+        """Several frames of one instant to every sink; a sink with ``write_batch`` (the tlog)
+        takes them in one call, any other sink frame by frame, in order."""
+        for sink in self.sinks:
+            batch = getattr(sink, "write_batch", None)
+            if batch is not None:
+                batch(t_usec, bufs)
+            else:
+                for buf in bufs:
+                    sink(t_usec, buf)
+
     def send_imu(self, t_usec: int, imu0: ImuSample, imu1: ImuSample) -> None:
         """Emit whichever IMU messages are due, from IMU 0 (and IMU 1 as SCALED_IMU2)."""
         m = self._m
         fr = self.framer.frame
+        counts = self.counts
+        bufs = []
         a, g, b = imu0.accel_mss, imu0.gyro_rads, imu0.mag_gauss
         boot_ms = t_usec // 1000
         temp_cdeg = round(imu0.temperature_degc * 100)
@@ -370,40 +393,40 @@ class Streamer:
         if raw or scaled:
             ints = _imu_ints(imu0)
             if raw:
-                buf = fr(m.MAVLink_raw_imu_message, t_usec, *ints, 0, temp_cdeg)
-                self._write(t_usec, buf, RAW_IMU)
+                bufs.append(fr(m.MAVLink_raw_imu_message, t_usec, *ints, 0, temp_cdeg))
+                counts[RAW_IMU] += 1
             if scaled:
-                buf = fr(m.MAVLink_scaled_imu_message, boot_ms, *ints, temp_cdeg)
-                self._write(t_usec, buf, SCALED_IMU)
+                bufs.append(fr(m.MAVLink_scaled_imu_message, boot_ms, *ints, temp_cdeg))
+                counts[SCALED_IMU] += 1
         if self.due(HIGHRES_IMU, t_usec):
-            buf = fr(
-                m.MAVLink_highres_imu_message,
-                t_usec,
-                a[0],
-                a[1],
-                a[2],
-                g[0],
-                g[1],
-                g[2],
-                b[0],
-                b[1],
-                b[2],
-                1013.25,
-                0.0,
-                0.0,
-                imu0.temperature_degc,
-                HIGHRES_FIELDS,
-                0,
+            bufs.append(
+                fr(
+                    m.MAVLink_highres_imu_message,
+                    t_usec,
+                    a[0],
+                    a[1],
+                    a[2],
+                    g[0],
+                    g[1],
+                    g[2],
+                    b[0],
+                    b[1],
+                    b[2],
+                    1013.25,
+                    0.0,
+                    0.0,
+                    imu0.temperature_degc,
+                    HIGHRES_FIELDS,
+                    0,
+                )
             )
-            self._write(t_usec, buf, HIGHRES_IMU)
+            counts[HIGHRES_IMU] += 1
         if self.due(SCALED_IMU2, t_usec):
-            buf = fr(
-                m.MAVLink_scaled_imu2_message,
-                boot_ms,
-                *_imu_ints(imu1),
-                round(imu1.temperature_degc * 100),
-            )
-            self._write(t_usec, buf, SCALED_IMU2)
+            temp2_cdeg = round(imu1.temperature_degc * 100)
+            bufs.append(fr(m.MAVLink_scaled_imu2_message, boot_ms, *_imu_ints(imu1), temp2_cdeg))
+            counts[SCALED_IMU2] += 1
+        if bufs:
+            self._write_batch(t_usec, bufs)
         self._refresh_imu()
 
     def send_outputs(self, t_usec: int, pwm_us: list[int]) -> None:
