@@ -5,7 +5,13 @@ A campaign folder holds recordings (``.tlog``, ArduPilot ``.bin``, PX4 ``.ulg``:
 ``fdid-flight-label/1``); a recording without a label is taken as a normal flight, marked
 ``unlabelled`` (``FlightData.labelled`` is False) so reports can say so. Decoded, resampled
 flights are cached in ``DIR/.fdid-cache/`` keyed by the decoding settings and each recording's
-size and mtime, so a second run does not re-parse.
+size and mtime, so a second run does not re-parse; a read-only folder (a shared data set: no write
+bit in its mode, so not even root writes there) is cached under ``$FDID_CACHE_DIR`` (default
+``~/.cache/fdid``) instead, as is every folder where that variable is set.
+
+A real flight's label may say ``persistent_fault`` (e.g. a damaged propeller for the whole flight)
+and ``normal_until_usec``: such a flight is no normal flight from then on (from its start, for a
+whole-flight fault), and no fault class the models name either.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
 from fdid.imu import IMU_SOURCES
 from fdid.recording import SUFFIXES, open_recording
+from fdid.recording.model import rate_of
 from fdid.resample import resample_array
 from fdid.tlog import imu_of_frames, read_frames
 from fdid.windows import sliding_windows, window_end_index
@@ -49,6 +56,7 @@ class FlightData:
     segment: np.ndarray
     tlog: Path | None = None  # the recording it was decoded from (.tlog, .bin or .ulg)
     spans: tuple[tuple[int, int | None], ...] | None = None  # its airborne spans, if decoded
+    imu_rate_hz: float | None = None  # the recording's own IMU rate (before resampling), if known
 
     def airborne_spans(self) -> list[tuple[int, int | None]]:
         """Where the daemon's default gate is open in the recording (:mod:`fdid.airborne`):
@@ -88,7 +96,16 @@ class FlightData:
         """Where normal flight ends: the fault's onset, or a crash into the ground (an alert
         then is no false alarm, and the windows are no example of normal flight); None if never."""
         ends = [u for u in (self.onset_usec, self.ground_contact_usec) if u is not None]
+        if self.label.get("normal_until_usec") is not None:
+            ends.append(int(self.label["normal_until_usec"]))
+        elif (self.label.get("persistent_fault") or {}).get("whole_flight"):
+            ends.append(int(self.time_usec[0]) if len(self.time_usec) else 0)
         return min(ends) if ends else None
+
+    @property
+    def persistent_fault(self) -> dict[str, Any] | None:
+        """A fault the label says the flight had throughout (``kind``, ``motors``), if any."""
+        return self.label.get("persistent_fault") or None
 
     @property
     def thrust_factor(self) -> float:
@@ -140,7 +157,18 @@ def _cache_path(rec: Path, source: str, rate_hz: float) -> Path:
     """A tlog's cache file is named by its stem (as it always was), another log's by its whole
     name (``flight.bin`` and ``flight.ulg`` beside each other)."""
     stem = rec.stem if rec.suffix.lower() == ".tlog" else rec.name
-    return rec.parent / CACHE_DIR / f"{stem}.{_cache_key(source, rate_hz, rec)}.npz"
+    return _cache_dir(rec.parent) / f"{stem}.{_cache_key(source, rate_hz, rec)}.npz"
+
+
+def _cache_dir(folder: Path) -> Path:
+    """``folder/.fdid-cache``, or for a read-only folder (or with ``$FDID_CACHE_DIR`` set) a
+    folder of its own, named by its path, under ``$FDID_CACHE_DIR`` (default ~/.cache/fdid)."""
+    root = os.environ.get("FDID_CACHE_DIR")
+    if root is None and os.access(folder, os.W_OK) and folder.stat().st_mode & 0o222:
+        return folder / CACHE_DIR
+    base = Path(root) if root else Path.home() / ".cache" / "fdid"
+    key = hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:12]
+    return base / f"{folder.resolve().name}-{key}"
 
 
 def _decode_one(args: tuple[str, str, float]) -> str:
@@ -159,10 +187,18 @@ def _decode_one(args: tuple[str, str, float]) -> str:
         src = "auto" if source in IMU_SOURCES else source
         series, spans = rec.imu(src), rec.gate_spans(src)
     t, v, seg = resample_array(series.time_usec, series.values, rate_hz)
-    cache.parent.mkdir(exist_ok=True)
+    cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(f".tmp{os.getpid()}.npz")
     span_arr = np.array([(a, -1 if b is None else b) for a, b in spans], np.int64).reshape(-1, 2)
-    np.savez(tmp, time_usec=t, values=v.astype(np.float32), segment=seg, airborne=span_arr)
+    rate = np.float64(rate_of(series.time_usec))
+    np.savez(
+        tmp,
+        time_usec=t,
+        values=v.astype(np.float32),
+        segment=seg,
+        airborne=span_arr,
+        imu_rate_hz=rate,
+    )
     os.replace(tmp, cache)
     return str(cache)
 
@@ -227,7 +263,15 @@ def load_campaign(
         spans = tuple((int(a), None if b < 0 else int(b)) for a, b in z["airborne"])
         flights.append(
             FlightData(
-                tlog.stem, campaign, label, z["time_usec"], z["values"], z["segment"], tlog, spans
+                tlog.stem,
+                campaign,
+                label,
+                z["time_usec"],
+                z["values"],
+                z["segment"],
+                tlog,
+                spans,
+                imu_rate_hz=float(z["imu_rate_hz"]) if "imu_rate_hz" in z else None,
             )
         )
     return flights

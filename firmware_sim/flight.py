@@ -384,8 +384,11 @@ class Flight:
     def motors_label(self) -> dict[str, Any]:
         """The output stage's parameters and each motor's drawn coefficients (motor 1 first)."""
         m = self.motor_set
+        stage = {
+            k: v for k, v in self.config.motor.as_dict().items() if not k.startswith("battery")
+        }
         return {
-            **self.config.motor.as_dict(),
+            **stage,
             "nominal_max_thrust_n": round(self.controller.curve.max_thrust_n, 5),
             "thrust_factor": list(m.thrust_factor),
             "torque_factor": list(m.torque_factor),
@@ -427,7 +430,11 @@ class Flight:
             "impact_s": None if impact_s is None else round(impact_s, 4),
             "outputs": self._outputs_label,
             "motors": self.motors_label(),
-            "battery": self.battery.as_dict(),
+            "battery": {
+                "soc_range": list(self.config.motor.battery_soc_range),
+                "resistance_range_ohm": list(self.config.motor.battery_resistance_range_ohm),
+                **self.battery.as_dict(),
+            },
             "stats": self.stats.as_dict(),
             "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
         }

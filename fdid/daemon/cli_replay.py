@@ -4,7 +4,8 @@ fast as it goes; ``--json`` prints the alert log's JSON objects, one a line.
 A ``.tlog`` is fed frame by frame as recorded; an ArduPilot ``.bin`` or a PX4 ``.ulg`` is read
 into a :class:`fdid.recording.Recording` and fed as the MAVLink stream the vehicle would have
 sent (:mod:`fdid.recording.mavlink_stream`). A log whose IMU is too slow for the bundle is said
-plainly, with what to set on the autopilot, and exits with status 3."""
+plainly, with what to set on the autopilot, and exits with status 3. ``--plot OUT.png`` draws
+the flight (:mod:`fdid.evaluation.replay_plot`), ``--from``/``--to`` zoom into it."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from typing import Any, TextIO
 
 from fdid.daemon import config as config_mod
 from fdid.daemon.config import DaemonConfig
-from fdid.errors import DataError
+from fdid.errors import ConfigError, DataError
 from fdid.imu import IMU_SOURCES
 
 _STAMP = struct.Struct(">Q")
@@ -42,6 +43,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--alert-on-ground", action="store_true", help="report also while disarmed or landed"
     )
+    p.add_argument(
+        "--plot",
+        metavar="OUT.png",
+        help="also draw the flight: IMU, detector score and classifier evidence against their "
+        "thresholds, armed/airborne spans, every event and the label's onset (needs matplotlib)",
+    )
+    p.add_argument(
+        "--from",
+        dest="from_s",
+        type=float,
+        metavar="S",
+        help="--plot from this vehicle time (seconds since the autopilot booted, as the summary's "
+        "t= and time_usec/1e6 of the events); default: the start",
+    )
+    p.add_argument(
+        "--to",
+        dest="to_s",
+        type=float,
+        metavar="S",
+        help="--plot up to this vehicle time (seconds since boot); default: the end",
+    )
 
 
 class Replay:
@@ -55,9 +77,11 @@ class Replay:
         self.out = out
         self.recording: Any = None  # the .bin/.ulg read, once fed
         self.log_source = "auto"
+        self.emitted: list[Any] = []  # every event, forwarded or withheld, as --json prints them
         self.service = Service(cfg, pipeline, event_sink=self._print, wall_clock=lambda: self.now)
 
     def _print(self, event: Any) -> None:
+        self.emitted.append(event)
         if self.out is not None:
             self.out.write(event.to_json() + "\n")
             self.out.flush()
@@ -201,6 +225,14 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise DataError(f"{path}: no such file")
+    if args.plot is None and (args.from_s is not None or args.to_s is not None):
+        raise ConfigError("--from/--to zoom the figure: give --plot OUT.png too")
+    if args.plot is not None:
+        from fdid.evaluation.replay_plot import require_matplotlib
+
+        require_matplotlib()  # before the replay, not after it
+        if args.from_s is not None and args.to_s is not None and args.to_s <= args.from_s:
+            raise ConfigError(f"--from {args.from_s:g} must be before --to {args.to_s:g}")
     from fdid.recording import kind_of
 
     is_tlog = kind_of(path) == "tlog"
@@ -217,7 +249,38 @@ def run(args: argparse.Namespace) -> int:
     frames = replay.feed_file(path, log_source)
     if not args.json:
         print(summary(replay, path, frames))
+    if args.plot is not None:
+        plot(replay, path, cfg, args)
+        if not args.json:
+            print(f"  figure: {args.plot}")
     if replay.too_slow():
         print(f"fdid replay: {replay.too_slow_message(path)}", file=sys.stderr)
         return EXIT_TOO_SLOW
     return 0
+
+
+def plot(replay: Replay, path: Path, cfg: DaemonConfig, args: argparse.Namespace) -> None:
+    """The figure of the replayed flight: the events the replay emitted, and every window's
+    score and evidence from the batch evaluation path (its own bundle: the replay's takes one
+    window at a time)."""
+    from fdid.bundle import load_bundle
+    from fdid.daemon.cli_run import models_dir
+    from fdid.evaluation import replay_plot
+    from fdid.recording import open_recording
+
+    svc = replay.service
+    rec = replay.recording if replay.recording is not None else open_recording(path)
+    source = replay.log_source if rec.kind != "tlog" else (svc.selector.source or "auto")
+    bundle = load_bundle(models_dir(cfg), threads=1)
+    if not cfg.model_gate:
+        bundle.gate_limits = None
+    not_scored = None
+    if replay.too_slow():
+        not_scored = (
+            f"IMU {rec.rate_hz(source):.1f} Hz, below the {svc.min_rate_hz:.0f} Hz the model needs"
+        )
+    inp = replay_plot.build_input(
+        rec, source, bundle, replay.emitted, cfg.alert_only_airborne, not_scored
+    )
+    fig = replay_plot.draw(inp, args.from_s, args.to_s)
+    replay_plot.write(fig, Path(args.plot))

@@ -1,5 +1,11 @@
 """``fdid eval``: run the ONNX bundle over test campaigns as the daemon would, write report.json,
-report.md and figures; optionally the paper's SVM and MiniRocket on the same windows."""
+report.md and figures; optionally the paper's SVM and MiniRocket on the same windows.
+
+``--data`` takes campaign folders, folders of real logs (their subfolders too) or single
+recordings (``.tlog``, ``.bin``, ``.ulg``). A recording whose IMU is slower than the daemon
+would monitor (0.9 × the bundle's rate, as ``min_imu_rate_hz: auto``) is skipped, and the
+report says why and what to set on the autopilot; a recording without a label is taken as a
+normal flight and the report names it."""
 
 from __future__ import annotations
 
@@ -11,10 +17,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from fdid.errors import ConfigError, DataError
+from fdid.recording import SUFFIXES
 
 log = logging.getLogger(__name__)
 _BUNDLE = None  # per worker process: loaded once by the pool initializer
 _GATE = True  # per worker process: the airborne gate (fdid eval --ungated turns it off)
+MIN_RATE_SHARE = 0.9  # slower than this share of the bundle's rate: not monitored (skipped)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         required=True,
         metavar="DIR",
-        help="test campaign folder; repeat for several (e.g. faults and normal)",
+        help="test campaign folder, folder of logs (subfolders included) or one .tlog/.bin/.ulg; "
+        "repeat for several (e.g. faults and normal)",
     )
     p.add_argument("--models", default="models", metavar="DIR", help="bundle (default models/)")
     p.add_argument("--report", required=True, metavar="DIR", help="where to write the report")
@@ -77,7 +86,16 @@ def run(args: argparse.Namespace) -> int:
     bundle = load_bundle(args.models)
     t0 = time.monotonic()
     src = bundle.manifest["input"].get("source", "auto")
-    test = [f for d in args.data for f in load_campaign(d, bundle.rate_hz, src, args.workers)]
+    folders = [f for d in args.data for f in data_folders(d)]
+    loaded = [f for d in folders for f in load_campaign(d, bundle.rate_hz, src, args.workers)]
+    test, skipped = split_too_slow(loaded, MIN_RATE_SHARE * bundle.rate_hz, src)
+    for s in skipped:
+        log.warning("skipped %s: %s", s["file"], s["reason"])
+    if not test:
+        raise DataError(
+            f"no recording fast enough to evaluate ({len(skipped)} skipped: IMU below "
+            f"{MIN_RATE_SHARE * bundle.rate_hz:.0f} Hz)"
+        )
     trained_on = set(bundle.manifest["training"].get("data", []))
     overlap = sorted({f.campaign for f in test} & trained_on)
     if overlap:
@@ -115,11 +133,13 @@ def run(args: argparse.Namespace) -> int:
         "training_data": sorted(trained_on),
         "overlap": overlap,
         "airborne_gate": not args.ungated,
+        "skipped": skipped,
         "seconds": round(time.monotonic() - t0, 1),
     }
     report.write(out, summary, meta, baselines)
     for what, value, ok in report.checks(summary):
-        log.info("%-32s %s %s", what, value, "ok" if ok else "NOT MET")
+        verdict = "n/a" if value.startswith("n/a") else "ok" if ok else "NOT MET"
+        log.info("%-32s %s %s", what, value, verdict)
     g = summary["classifier_gate"]
     if bundle.gate_limits is not None and g["calm_share_normal"] is not None:
         log.info(
@@ -129,6 +149,58 @@ def run(args: argparse.Namespace) -> int:
         )
     log.info("report written to %s", out)
     return 0
+
+
+def data_folders(path: str | Path) -> list[Path]:
+    """The folders (or the one recording) a ``--data`` names: a recording, or a folder and every
+    subfolder of it that holds recordings (hidden ones, such as caches, left out)."""
+    p = Path(path)
+    if p.is_file() or not p.is_dir():
+        return [p]  # load_campaign says what is wrong with it
+    found = [
+        d
+        for d in [p, *sorted(q for q in p.rglob("*") if q.is_dir())]
+        if not any(part.startswith(".") for part in d.relative_to(p).parts)
+        and any(f.suffix.lower() in SUFFIXES and f.is_file() for f in d.iterdir())
+    ]
+    if not found:
+        raise DataError(f"{p}: no recordings (.tlog, .bin, .ulg) in it or its subfolders")
+    return found
+
+
+def split_too_slow(flights: list, required_hz: float, source: str) -> tuple[list, list[dict]]:
+    """(flights to evaluate, skipped): a flight whose recording's IMU is slower than
+    ``required_hz`` is skipped, with the rate, the reason and what to set on the autopilot."""
+    from fdid.imu import IMU_SOURCES
+    from fdid.recording import open_recording, rates
+
+    keep, skipped = [], []
+    for f in flights:
+        rate = f.imu_rate_hz
+        rec = None
+        if rate is None:  # an older cache: read the recording's own rate
+            rec = open_recording(f.tlog, details=False)
+            rate = rec.rate_hz(
+                "auto" if rec.kind != "tlog" or source not in IMU_SOURCES else source
+            )
+        if rate >= required_hz:
+            keep.append(f)
+            continue
+        rec = rec or open_recording(f.tlog)
+        log_src = "auto" if rec.kind != "tlog" or source not in IMU_SOURCES else source
+        skipped.append(
+            {
+                "flight": f.name,
+                "campaign": f.campaign,
+                "file": f.tlog.name,
+                "imu_rate_hz": round(float(rate), 2),
+                "reason": f"IMU {rate:.1f} Hz, below the {required_hz:.0f} Hz the model needs",
+                "what_to_set": rates.how_to_log_faster(rec.kind, rec.params, required_hz),
+                "labelled": f.labelled,
+                "source": rec.source(log_src),
+            }
+        )
+    return keep, skipped
 
 
 def _trace_picks(outcomes):

@@ -35,6 +35,11 @@ class FlightOutcome:
     detection: np.ndarray  # (N,) combined detection score: > 1 where either detector is above
     roc_label: np.ndarray  # (N,) 0 normal, 1 fault window, -1 neither
     calm: np.ndarray | None = None  # (N,) bool: the gate found the window calm
+    evidence: np.ndarray | None = None  # (N,) classifier fault evidence, if it is a trigger
+    labelled: bool = True  # False: no label beside the recording, taken as a normal flight
+    persistent_fault: dict | None = None  # the label's whole-flight fault (propeller damage)
+    airborne_hours: float = 0.0  # hours the gate was open (all of it ungated), after warm-up
+    alert_episodes: int = 0  # alerts a user sees as new, normal flight or not
     # (N,) bool: windows the gate must not hide: airborne, where the decider heeds it, with the
     # classifier's evidence above its lower threshold or the detector's score above its own
     guarded: np.ndarray | None = None
@@ -131,7 +136,7 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         flight.thrust_factor,
         onset,
         flight.normal_duration_s(spans) / 3600.0,
-        str(flight.label.get("mission")),
+        str(flight.label.get("mission") or "unknown"),
         events,
         t,
         scores,
@@ -139,6 +144,10 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
         label,
     )
     evidence = classifier_evidence(bundle, logp)
+    out.evidence = evidence
+    out.labelled, out.persistent_fault = flight.labelled, flight.persistent_fault
+    out.airborne_hours = _airborne_s(flight, spans) / 3600.0
+    out.alert_episodes = len(episodes)
     if evidence is not None:
         low = min(x for x in (bundle.fault_threshold, bundle.slow_threshold) if x is not None)
         near = (evidence > low) | (scores > bundle.threshold)  # either trigger's to see
@@ -164,6 +173,19 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
             else:
                 out.window_pred_at[d] = None
     return out
+
+
+def _airborne_s(flight: FlightData, spans: list[tuple[int, int | None]] | None) -> float:
+    """Seconds inside ``spans`` (None: the whole recording) after the warm-up, fault or not."""
+    from fdid.dataset import WARMUP_S
+
+    t = flight.time_usec
+    if len(t) == 0:
+        return 0.0
+    lo, end = int(t[0] + WARMUP_S * 1e6), int(t[-1])
+    if spans is None:
+        return max(0.0, (end - lo) / 1e6)
+    return sum(max(0, min(end if b is None else b, end) - max(a, lo)) for a, b in spans) / 1e6
 
 
 def _name(e: Event) -> str:

@@ -65,8 +65,89 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
         },
         "partial_all": _partial_by_factor([o for o in outcomes if o.cls.kind == "partial"]),
         "classifier_gate": _gate(outcomes),
+        "labels": label_groups(outcomes),
     }
     return out
+
+
+def _status(o: FlightOutcome) -> str:
+    """What the label says of a flight: ``normal``, ``unlabelled`` (taken as normal),
+    ``persistent_fault`` (e.g. propeller damage throughout) or its fault kind."""
+    if o.persistent_fault:
+        return "persistent_fault"
+    if not o.labelled:
+        return "unlabelled"
+    return "normal" if o.cls.kind == "none" else o.cls.kind
+
+
+def _said(o: FlightOutcome) -> Counter[str]:
+    """What the alerts of a flight said, by cause: ``prop_loss M1+3``, ``partial M2``,
+    ``unknown`` (an anomaly or a fault of unknown cause)."""
+    said: Counter[str] = Counter()
+    for e in o.events:
+        if e.event in ("anomaly", "fault"):
+            motors = "+".join(str(m) for m in e.motors)
+            cause = e.kind if e.kind in ("prop_loss", "partial") and motors else "unknown"
+            said[cause if cause == "unknown" else f"{cause} M{motors}"] += 1
+    return said
+
+
+def _group(group: list[FlightOutcome]) -> dict:
+    hours = sum(o.normal_hours for o in group)
+    fa = sum(o.false_alarms for o in group)
+    return {
+        "flights": [o.name for o in group],
+        "normal_flight_hours": round(hours, 4),
+        "false_alarms": fa,
+        "false_alarms_per_flight_hour": fa / hours if hours else None,
+    }
+
+
+def label_groups(outcomes: list[FlightOutcome]) -> dict:
+    """Flights by what their label says: labelled normal flights and flights with no label
+    (taken as normal: their alerts are false alarms here, over their airborne hours), each with
+    its false alarms per flight-hour; flights with a persistent fault (a damaged propeller for
+    the whole flight: no propeller loss, so neither false alarms nor misses) with what their
+    alerts said; and one row per flight."""
+    by = {k: [o for o in outcomes if _status(o) == k] for k in ("normal", "unlabelled")}
+    damaged = [o for o in outcomes if _status(o) == "persistent_fault"]
+    rows = []
+    for o in outcomes:
+        pf = o.persistent_fault or {}
+        rows.append(
+            {
+                "flight": o.name,
+                "campaign": o.campaign,
+                "label": _status(o),
+                "persistent_fault": (
+                    f"{pf.get('kind')} M{'+'.join(str(m) for m in pf.get('motors', []))}"
+                    if pf
+                    else None
+                ),
+                "airborne_hours": round(o.airborne_hours, 4),
+                "normal_flight_hours": round(o.normal_hours, 4),
+                "alert_episodes": o.alert_episodes,
+                "false_alarms": o.false_alarms,
+                "false_alarms_per_flight_hour": (
+                    o.false_alarms / o.normal_hours if o.normal_hours else None
+                ),
+                "alerts_said": dict(_said(o)),
+            }
+        )
+    return {
+        "labelled_normal": _group(by["normal"]),
+        "unlabelled": _group(by["unlabelled"]),
+        "persistent_fault": {
+            "flights": [o.name for o in damaged],
+            "airborne_hours": round(sum(o.airborne_hours for o in damaged), 4),
+            "flagged": sum(o.alert_episodes > 0 for o in damaged),
+            "alert_episodes": sum(o.alert_episodes for o in damaged),
+            "said_prop_loss": sum(
+                any(k.startswith("prop_loss") for k in _said(o)) for o in damaged
+            ),
+        },
+        "per_flight": rows,
+    }
 
 
 def _gate(outcomes: list[FlightOutcome]) -> dict:

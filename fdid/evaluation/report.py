@@ -96,8 +96,9 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
         "",
         "| what | measured | met |",
         "|---|---|---|",
-        *[f"| {a} | {b} | {'yes' if c else '**no**'} |" for a, b, c in checks(s)],
+        *[f"| {a} | {b} | {_met(b, c)} |" for a, b, c in checks(s)],
         "",
+        *_label_lines(s.get("labels"), meta.get("skipped") or []),
         "## Detection (vehicle time)",
         "",
         f"- window ROC-AUC {_fmt(d['window_roc_auc'])}",
@@ -145,6 +146,73 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
     if baselines:
         lines += _baseline_table(baselines)
     return "\n".join(lines)
+
+
+def _met(value: str, ok: bool) -> str:
+    """``yes``, ``**no**``, or ``n/a`` where the test flights had nothing to measure it on."""
+    return "n/a" if value.startswith("n/a") else "yes" if ok else "**no**"
+
+
+def _hours(h: float) -> str:
+    return f"{h:.3f} h ({h * 60:.1f} min)"
+
+
+def _label_lines(lab: dict | None, skipped: list[dict]) -> list[str]:
+    """Plainly: which flights had a label and which did not (taken as normal), the false alarms
+    per flight-hour over each (airborne hours only, unless --ungated), the flights with a
+    persistent fault and what was said there, and the recordings skipped, with why."""
+    if not lab:
+        return []
+    out = ["## Flights by label", ""]
+    for key, what in (
+        ("labelled_normal", "Labelled normal flights"),
+        ("unlabelled", "No label beside the recording, taken as normal flights (fault unknown)"),
+    ):
+        g = lab[key]
+        if not g["flights"]:
+            out.append(f"- {what}: none.")
+            continue
+        names = ", ".join(f"`{n}`" for n in g["flights"])
+        out.append(
+            f"- {what}: {len(g['flights'])} ({names}); {_hours(g['normal_flight_hours'])} of "
+            f"normal flight; {g['false_alarms']} false alarms = "
+            f"**{_fmt(g['false_alarms_per_flight_hour'])} per flight-hour**."
+        )
+    pf = lab["persistent_fault"]
+    if pf["flights"]:
+        out.append(
+            f"- With a persistent fault the whole flight (e.g. a damaged propeller: no propeller "
+            f"loss, so neither a false alarm nor a miss; an anomaly of unknown cause is the right "
+            f"answer): {len(pf['flights'])}, {_hours(pf['airborne_hours'])} airborne; flagged "
+            f"{pf['flagged']}/{len(pf['flights'])} ({pf['alert_episodes']} alert episodes); "
+            f"{pf['said_prop_loss']} named a propeller loss (wrong)."
+        )
+    if skipped:
+        out.append(
+            f"- Skipped, IMU too slow for the bundle: {len(skipped)}: "
+            + "; ".join(f"`{k['file']}` ({k['reason']})" for k in skipped)
+            + "."
+        )
+        hints = {k["what_to_set"] for k in skipped}
+        out += ["", *[f"  To log faster: {h}" for h in sorted(hints)]]
+    rows = lab["per_flight"]
+    if rows and (len(rows) <= 30 or lab["unlabelled"]["flights"] or pf["flights"]):
+        out += [
+            "",
+            "| flight | label | airborne | normal | alert episodes | false alarms "
+            "| per flight-hour "
+            "| alerts said |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            label = r["persistent_fault"] or r["label"]
+            said = ", ".join(f"{k} ×{v}" for k, v in r["alerts_said"].items()) or "-"
+            out.append(
+                f"| {r['flight']} | {label} | {r['airborne_hours'] * 60:.1f} min | "
+                f"{r['normal_flight_hours'] * 60:.1f} min | {r['alert_episodes']} | "
+                f"{r['false_alarms']} | {_fmt(r['false_alarms_per_flight_hour'])} | {said} |"
+            )
+    return [*out, ""]
 
 
 def _gate_lines(g: dict | None) -> list[str]:
