@@ -319,12 +319,15 @@ class FlightController:
         psid = self._yaw_rate_ff
         if self._yaw_hold:
             psid += c.yaw_p * wrap_pi(psi_sp - psi)
+        # (the clips to +-limit below are _clip written out: this runs at the physics rate)
         mr = c.max_rate_yaw_rads
-        psid = _clip(psid, mr)
+        psid = mr if psid > mr else (-mr if psid < -mr else psid)
         q_sp = thetad * sec_phi
-        p_sp = _clip(phid - tan_theta * sphi * q_sp, mrp)
-        q_sp = _clip(q_sp, mrp)
-        r_sp = _clip((ctheta * psid - sphi * q_sp) * sec_phi, mr)
+        p_sp = phid - tan_theta * sphi * q_sp
+        p_sp = mrp if p_sp > mrp else (-mrp if p_sp < -mrp else p_sp)
+        q_sp = mrp if q_sp > mrp else (-mrp if q_sp < -mrp else q_sp)
+        r_sp = (ctheta * psid - sphi * q_sp) * sec_phi
+        r_sp = mr if r_sp > mr else (-mr if r_sp < -mr else r_sp)
         # the target's angular acceleration, in body axes the same way, is fed forward as torque
         fq = (thetad_t - thetad_t0) * inv_dt * sec_phi
         fp = (phid_t - phid_t0) * inv_dt - tan_theta * sphi * fq
@@ -335,9 +338,12 @@ class FlightController:
         lim = c.rate_i_limit
         ep, eq, er = p_sp - p, q_sp - q, r_sp - r
         if integrate:
-            ri[0] = _clip(ri[0] + ep * dt * ki[0], lim)
-            ri[1] = _clip(ri[1] + eq * dt * ki[1], lim)
-            ri[2] = _clip(ri[2] + er * dt * ki[2], lim)
+            i0 = ri[0] + ep * dt * ki[0]
+            i1 = ri[1] + eq * dt * ki[1]
+            i2 = ri[2] + er * dt * ki[2]
+            ri[0] = lim if i0 > lim else (-lim if i0 < -lim else i0)
+            ri[1] = lim if i1 > lim else (-lim if i1 < -lim else i1)
+            ri[2] = lim if i2 > lim else (-lim if i2 < -lim else i2)
         # the D term damps the measured angular acceleration against the fed-forward one (not
         # against zero), so that it does not cancel part of the feed-forward
         tx = inertia[0] * (kp[0] * ep + ri[0] + kd[0] * (fp - (p - prev[0]) * inv_dt) + fp)
