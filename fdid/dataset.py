@@ -35,11 +35,11 @@ from fdid.recording import SUFFIXES, open_recording
 from fdid.recording.model import rate_of
 from fdid.resample import resample_array
 from fdid.tlog import imu_of_frames, read_frames
-from fdid.windows import sliding_windows, window_end_index
+from fdid.windows import anchored_window_ends, grid_index, windows_ending_at
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
-CACHE_VERSION = 2  # 2: with the recording's airborne spans
+CACHE_VERSION = 3  # 2: with the airborne spans; 3: the grid starts past a multiple of its period
 UNLABELLED = {"fault": {"kind": "none", "motors": []}, "unlabelled": True}
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
@@ -56,7 +56,17 @@ class FlightData:
     segment: np.ndarray
     tlog: Path | None = None  # the recording it was decoded from (.tlog, .bin or .ulg)
     spans: tuple[tuple[int, int | None], ...] | None = None  # its airborne spans, if decoded
+    rate_hz: float = 0.0  # the grid's rate; 0: taken from the times
     imu_rate_hz: float | None = None  # the recording's own IMU rate (before resampling), if known
+
+    @property
+    def grid_rate_hz(self) -> float:
+        """The rate of the grid the samples lie on (given, or the times' median step)."""
+        if self.rate_hz > 0:
+            return self.rate_hz
+        if len(self.time_usec) < 2:
+            return 100.0
+        return float(1e6 / np.median(np.diff(self.time_usec)))
 
     def airborne_spans(self) -> list[tuple[int, int | None]]:
         """Where the daemon's default gate is open in the recording (:mod:`fdid.airborne`):
@@ -130,16 +140,20 @@ class FlightData:
     def windows(
         self, window: int, stride: int, channels: list[int]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, window, C) raw windows not crossing a restart or the warm-up; (N,) end µs."""
+        """(N, window, C) raw windows not crossing a restart or the warm-up; (N,) end µs. They
+        end where the daemon's do: at grid rows whose index is a multiple of ``stride``
+        (:func:`fdid.windows.anchored_window_ends`)."""
         xs, ts = [], []
         t0 = self.time_usec[0] + WARMUP_S * 1e6 if len(self.time_usec) else 0
+        rate = self.grid_rate_hz
         for seg in np.unique(self.segment):
             idx = np.flatnonzero(self.segment == seg)
             x = self.values[idx][:, channels]
-            end = window_end_index(len(idx), window, stride)
-            w = sliding_windows(x, window, stride)
-            t_end = self.time_usec[idx][end]
-            keep = self.time_usec[idx][end - window + 1] >= t0
+            t_seg = self.time_usec[idx]
+            end = anchored_window_ends(grid_index(t_seg, rate), window, stride)
+            w = windows_ending_at(x, end, window)
+            t_end = t_seg[end]
+            keep = t_seg[end - window + 1] >= t0
             xs.append(w[keep])
             ts.append(t_end[keep])
         if not xs:
@@ -271,6 +285,7 @@ def load_campaign(
                 z["segment"],
                 tlog,
                 spans,
+                float(rate_hz),
                 imu_rate_hz=float(z["imu_rate_hz"]) if "imu_rate_hz" in z else None,
             )
         )

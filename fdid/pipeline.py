@@ -18,6 +18,7 @@ from fdid.bundle import Bundle
 from fdid.events import Event
 from fdid.imu import ImuSample
 from fdid.resample import Resampler
+from fdid.windows import grid_index_of
 
 
 @dataclass(frozen=True)
@@ -75,8 +76,7 @@ class Pipeline:
         self._ring = np.zeros((2 * b.window, len(self._channels)), np.float64)
         self._rows = 0  # grid rows since the start or the last gap
         self._generation = self.resampler.generation
-        self._since_window = -1
-        self._windows = 0  # windows since the start or the last gap: the detector's phase
+        self._since_window = -1  # -1 until the first window since the start or the last gap
         self._last_score: float | None = None
 
     def push(self, sample: ImuSample) -> list[Event]:
@@ -88,7 +88,6 @@ class Pipeline:
             self._generation = self.resampler.generation
             self._rows = 0
             self._since_window = -1
-            self._windows = 0
         events: list[Event] = []
         b = self.bundle
         w = b.window
@@ -101,14 +100,15 @@ class Pipeline:
             self._rows += 1
             if self._rows < w:
                 continue
-            if self._since_window >= 0 and self._since_window + 1 < b.stride:
-                self._since_window += 1
+            k = grid_index_of(t_usec, b.rate_hz)  # windows end where k % stride == 0
+            if k % b.stride:
                 continue
             self._since_window = 0
-            events.extend(self._window(t_usec))
+            events.extend(self._window(t_usec, k // b.stride))
         return events
 
-    def _window(self, t_usec: int) -> list[Event]:
+    def _window(self, t_usec: int, n: int) -> list[Event]:
+        """The window ending at grid row ``t_usec``, the ``n``-th window of vehicle time."""
         b = self.bundle
         start = self._rows % b.window  # the oldest row of the window
         rows = self._ring[start : start + b.window]
@@ -116,13 +116,12 @@ class Pipeline:
         # the gate, asked only while the decider heeds it: a calm window runs neither model
         calm = self.decider.gate_active and bool(b.calm(x)[0])
         self.stats["calm"] += calm
-        due = self._windows % b.decision.detector_every == 0
+        due = n % b.decision.detector_every == 0  # anchored to vehicle time, as the windows
         score: float | None = None
         if due and not calm:
             score = float(b.scores(x)[0])
             self._last_score = score
             self.stats["scored"] += 1
-        self._windows += 1
         self.stats["windows"] += 1
 
         memo: list[np.ndarray] = []

@@ -6,6 +6,7 @@ first act on it, so every delay is measured from there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,40 @@ def sliding_windows(x: np.ndarray, window: int, stride: int) -> np.ndarray:
         return np.zeros((0, window, x.shape[1]), x.dtype)
     v = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (T-w+1, C, w)
     return v[::stride].transpose(0, 2, 1)
+
+
+def grid_index(time_usec: np.ndarray | int, rate_hz: float) -> np.ndarray:
+    """Which period of vehicle time a grid row lies in: floor(t · rate_hz), (N,) µs → (N,)
+    int64. Grid rows are one period apart from a sample at or just after a multiple of the
+    period (:class:`fdid.resample.Resampler`), so consecutive rows have consecutive indices;
+    the µs added absorbs the grid times' rounding. :func:`grid_index_of` is the same for one."""
+    t = np.asarray(time_usec, np.float64)
+    return np.floor((t + 1.0) * (rate_hz / 1e6)).astype(np.int64)
+
+
+def grid_index_of(time_usec: int, rate_hz: float) -> int:
+    """:func:`grid_index` of one time (the same arithmetic, so the same answer)."""
+    return math.floor((float(time_usec) + 1.0) * (rate_hz / 1e6))
+
+
+def anchored_window_ends(k: np.ndarray, window: int, stride: int) -> np.ndarray:
+    """(N,) positions j in one contiguous run of grid rows, whose grid indices are ``k``, where
+    a window ends: j ≥ window - 1 and k[j] a multiple of ``stride``. Windows anchored to vehicle
+    time are the same whichever sample a stream or a recording started at (the daemon started
+    mid-flight, a .tlog and a .bin of the same flight), and so are their events."""
+    k = np.asarray(k, np.int64)
+    j = np.arange(window - 1, len(k), dtype=np.int64)
+    return j[k[window - 1 :] % stride == 0]
+
+
+def windows_ending_at(x: np.ndarray, ends: np.ndarray, window: int) -> np.ndarray:
+    """(T, C) rows and (N,) end positions → (N, window, C) view of the windows ending there."""
+    if x.ndim != 2:
+        raise ValueError(f"expected (T, C), got shape {x.shape}")
+    if len(ends) == 0 or x.shape[0] < window:
+        return np.zeros((0, window, x.shape[1]), x.dtype)
+    v = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (T-w+1, C, w)
+    return v[np.asarray(ends) - (window - 1)].transpose(0, 2, 1)
 
 
 def window_end_index(n_samples: int, window: int, stride: int) -> np.ndarray:

@@ -112,6 +112,7 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     from fdid.imu import ImuSample
     from fdid.pipeline import Pipeline
     from fdid.tlog import read_imu
+    from fdid.windows import grid_index_of
 
     b = load_bundle(tiny_bundle)
     flight = next(f for f in load_campaign(tiny_campaign, b.rate_hz) if f.onset_usec)
@@ -135,7 +136,9 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     assert every == 2
     scored = [t for t in sorted(streamed) if streamed[t] is not None]
     assert 0.45 < len(scored) / len(streamed) < 0.55
-    assert all(streamed[t] is None for t in sorted(streamed)[1::every])
+    # windows off the autoencoder's turn (anchored to vehicle time) get no score
+    off_turn = [t for t in streamed if (grid_index_of(t, b.rate_hz) // b.stride) % every]
+    assert len(off_turn) > 0.4 * len(streamed) and all(streamed[t] is None for t in off_turn)
     assert pipe.stats["scored"] == len(scored) and pipe.stats["windows"] == len(streamed)
     common = [t for t in windows if streamed[t] is not None]
     got = np.array([streamed[t] for t in common])

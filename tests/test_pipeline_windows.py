@@ -1,5 +1,6 @@
 """The daemon's pipeline, sample by sample, builds exactly the windows that the batch path
-(resample_array → channels → sliding_windows → Normaliser.apply) builds from the same samples,
+(resample_array → channels → windows ending at grid indices that are multiples of the stride →
+Normaliser.apply) builds from the same samples,
 across a gap (the grid restarts) and duplicated or late samples."""
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from fdid.imu import ImuSample
 from fdid.pipeline import Pipeline
 from fdid.resample import resample_array
 from fdid.tlog import read_imu
-from fdid.windows import sliding_windows
+from fdid.windows import anchored_window_ends, grid_index, windows_ending_at
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "data" / "golden" / "prop_loss_m13.tlog"
@@ -42,13 +43,16 @@ def test_streamed_windows_equal_the_batch_windows():
         if k in (100, 500):
             for tl, vl in late[:2] if k == 100 else late[2:]:
                 pipe.push(ImuSample(tl, tuple(vl[:3]), tuple(vl[3:6]), tuple(vl[6:]), "x"))
-    _, gv, seg = resample_array(t, v, bundle.rate_hz)
+    gt, gv, seg = resample_array(t, v, bundle.rate_hz)
     want, want_scored = [], []
     for s in np.unique(seg):
         rows = gv[seg == s][:, bundle.channels]
-        w = bundle.normaliser.apply(sliding_windows(rows, bundle.window, bundle.stride))
+        k = grid_index(gt[seg == s], bundle.rate_hz)
+        ends = anchored_window_ends(k, bundle.window, bundle.stride)
+        w = bundle.normaliser.apply(windows_ending_at(rows, ends, bundle.window))
+        due = (k[ends] // bundle.stride) % bundle.decision.detector_every == 0
         want.extend(w)
-        want_scored.extend(w[:: bundle.decision.detector_every])
+        want_scored.extend(w[due])
     assert len(seen) == len(want) > 100
     assert len(scored) == len(want_scored)
     for got, w in zip(seen + scored, want + want_scored, strict=True):

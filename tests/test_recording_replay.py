@@ -91,3 +91,27 @@ def test_campaign_of_logs_with_and_without_labels(tmp_path: Path) -> None:
     assert np.array_equal(flights[0].values, again[0].values)
     assert flights[0].airborne_spans() == rec.gate_spans()
     assert len(list((tmp_path / ".fdid-cache").glob("*.npz"))) == 2
+
+
+@pytest.mark.skipif(not (REPO / "models" / "manifest.json").is_file(), reason="no shipped bundle")
+@pytest.mark.parametrize("writer", [recording_to_bin, recording_to_ulg])
+@pytest.mark.parametrize("tlog", GOLDEN, ids=[p.stem for p in GOLDEN])
+def test_converted_flight_gives_the_same_events_as_its_tlog(writer, tlog: Path, tmp_path: Path):
+    """The grid starts at the first sample past a multiple of its period and windows end on
+    multiples of the stride in vehicle time, so where monitoring began does not move them."""
+    from fdid.daemon.cli_run import load_pipeline
+
+    log = tmp_path / ("f.bin" if writer is recording_to_bin else "f.ulg")
+    log.write_bytes(writer(open_recording(tlog)))
+    got = {}
+    for path in (tlog, log):
+        cfg = config.load(None, {"models": str(REPO / "models")})
+        out = io.StringIO()
+        Replay(cfg, load_pipeline(cfg), out).feed_file(path)
+        events = [json.loads(x) for x in out.getvalue().splitlines()]
+        got[path.suffix] = [
+            (e["event"], e["time_usec"], e["kind"], e["motors"], e["onset_time_usec"])
+            for e in events
+            if e["event"] != "stream"
+        ]
+    assert got[".tlog"] and got[".tlog"] == got[log.suffix]

@@ -1,5 +1,6 @@
 """The streaming resampler (fdid.resample): exact on a linear signal, drops duplicates and late
-samples, restarts on gaps and reboots, and the batch form is the streaming form."""
+samples, restarts on gaps and reboots, starts its grid where any start would, and the batch form
+is the streaming form."""
 
 import numpy as np
 import pytest
@@ -37,9 +38,12 @@ def test_linear_ramp_is_reproduced_exactly_on_the_grid():
     out = _stream(rs, t, _ramp(t))
     gt = np.array([o[0] for o in out])
     gv = np.vstack([o[1] for o in out])
-    n_expected = (t[-1] - T0) // PERIOD_100HZ + 1
+    # the first sample has no predecessor: the grid starts at the first one past a multiple of
+    # the period after it
+    first = int(next(x for x in t[1:] if x // PERIOD_100HZ > t[0] // PERIOD_100HZ))
+    n_expected = (t[-1] - first) // PERIOD_100HZ + 1
     assert len(gt) == n_expected
-    np.testing.assert_array_equal(gt, T0 + np.arange(n_expected) * PERIOD_100HZ)
+    np.testing.assert_array_equal(gt, first + np.arange(n_expected) * PERIOD_100HZ)
     np.testing.assert_allclose(gv, _ramp(gt), rtol=0, atol=1e-9)
     assert rs.generation == 0
     st = rs.stats
@@ -73,9 +77,27 @@ def test_duplicates_and_out_of_order_samples_are_dropped_and_counted():
 
 def test_a_duplicate_returns_nothing():
     rs = Resampler(100.0)
+    assert rs.push(T0 - 1, np.zeros(2)) == []  # waits for a multiple of the period
     assert len(rs.push(T0, np.zeros(2))) == 1
     assert rs.push(T0, np.ones(2)) == []
     assert rs.stats.duplicates == 1
+
+
+def test_the_grid_starts_where_any_start_would():
+    """A stream joined at any sample gives the same grid points and values from where both
+    have started (a daemon started mid-flight, a .bin of a .tlog's flight): the grid starts at
+    the first sample at or after a multiple of the period, and grid points fall on samples."""
+    t = T0 + 3_217 + np.arange(600) * 5_000  # 200 Hz, off the 10 ms boundaries
+    v = np.random.default_rng(5).normal(size=(600, 2))
+    full = dict(_stream(Resampler(100.0), t, v))
+    on_samples = {int(x) for x in t}
+    assert set(full) <= on_samples  # no interpolation on a steady stream
+    for start in (1, 2, 3, 57):
+        late = _stream(Resampler(100.0), t[start:], v[start:])
+        assert late[0][0] - t[start] <= PERIOD_100HZ
+        for gt, gv in late:
+            np.testing.assert_array_equal(gv, full[gt])
+    # (a jittered stream's grid depends on the jitter of the sample it starts at: no claim)
 
 
 def test_a_gap_restarts_the_grid_at_the_next_sample():
@@ -86,10 +108,11 @@ def test_a_gap_restarts_the_grid_at_the_next_sample():
     resume = int(t1[-1]) + 250_000 + 1_234  # 0.25 s silence, off the old grid
     first = rs.push(resume, _ramp([resume])[0])
     assert rs.stats.gaps == 1 and rs.stats.restarts == 1 and rs.generation == 1
-    assert [f[0] for f in first] == [resume]
+    assert first == []  # it waits for the next multiple of the period, at most one period
     t2 = resume + np.arange(1, 50) * 5_000
     out2 = _stream(rs, t2, _ramp(t2))
-    assert [o[0] for o in out2] == [resume + k * PERIOD_100HZ for k in range(1, len(out2) + 1)]
+    start = resume + 5_000  # the first sample past 5.75 s
+    assert [o[0] for o in out2] == [start + k * PERIOD_100HZ for k in range(len(out2))]
     assert out1[-1][0] < resume
     # nothing interpolated across the gap
     assert not any(t1[-1] < o[0] < resume for o in out1 + out2)
@@ -97,6 +120,7 @@ def test_a_gap_restarts_the_grid_at_the_next_sample():
 
 def test_a_gap_just_under_max_gap_is_interpolated():
     rs = Resampler(100.0, max_gap_s=0.1)
+    rs.push(T0 - 5_000, _ramp([T0 - 5_000])[0])
     rs.push(T0, _ramp([T0])[0])
     out = rs.push(T0 + 90_000, _ramp([T0 + 90_000])[0])
     assert rs.generation == 0 and rs.stats.gaps == 0
@@ -112,11 +136,12 @@ def test_time_going_back_beyond_reboot_s_restarts():
     assert rs.stats.out_of_order == 1 and rs.generation == 0
     # the vehicle reboots: its clock starts again near zero
     boot = 20_000
-    out = rs.push(boot, np.zeros(2))
-    assert [o[0] for o in out] == [boot]
+    assert rs.push(boot, np.zeros(2)) == []  # a new grid, from the next multiple of the period
     assert rs.generation == 1 and rs.stats.restarts == 1 and rs.stats.gaps == 0
-    out = rs.push(boot + 25_000, np.ones(2))
-    assert [o[0] for o in out] == [boot + 10_000, boot + 20_000]
+    assert [o[0] for o in rs.push(boot + 5_000, np.ones(2))] == []
+    assert [o[0] for o in rs.push(boot + 10_000, np.ones(2))] == [boot + 10_000]
+    out = rs.push(boot + 35_000, np.ones(2))
+    assert [o[0] for o in out] == [boot + 20_000, boot + 30_000]
 
 
 def test_resample_array_equals_the_streaming_outputs():

@@ -99,3 +99,19 @@ def test_channel_indices():
 def test_channel_indices_rejects_unknown_duplicate_or_no_groups(groups):
     with pytest.raises(ValueError):
         channel_indices(groups)
+
+
+def test_anchored_windows_end_on_multiples_of_the_stride():
+    from fdid.windows import anchored_window_ends, grid_index, windows_ending_at
+
+    t = 5_004_000 + np.arange(40) * 10_000  # 100 Hz grid rows, not starting on a multiple of 2
+    k = grid_index(t, 100.0)
+    assert k[0] == 500 and (np.diff(k) == 1).all()
+    ends = anchored_window_ends(k, 10, 2)
+    assert ends[0] == 10 and (k[ends] % 2 == 0).all() and (np.diff(ends) == 2).all()
+    # joined three rows later, the windows still end on the same rows
+    assert (anchored_window_ends(k[3:], 10, 2) + 3 == ends[ends >= 12]).all()
+    x = np.arange(40.0)[:, None] * np.ones((1, 3))
+    w = windows_ending_at(x, ends, 10)
+    assert w.shape == (len(ends), 10, 3) and (w[:, -1, 0] == ends).all()
+    assert windows_ending_at(x, ends[:0], 10).shape == (0, 10, 3)

@@ -13,6 +13,7 @@ from fdid.classes import FaultClass
 from fdid.dataset import FlightData
 from fdid.decision import fault_evidence_batch
 from fdid.events import Event
+from fdid.windows import grid_index
 
 ROC_FROM_S, ROC_TO_S = 0.05, 1.0  # fault windows for the ROC: ending in this span after onset
 IDENT_DELAYS_MS = (100, 200, 300, 500)
@@ -102,15 +103,16 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
 
     decider = new_decider()
     every = bundle.decision.detector_every  # the daemon's autoencoder skips the others
+    kgrid = grid_index(t, bundle.rate_hz)
     events: list[Event] = []
     episodes: list[Event] = []  # the alerts a user sees as new: the first of each episode
-    current, k, open_ = -1, 0, False  # the span in force, windows since it began, an alert open
+    current, open_ = -1, False  # the span in force, an alert open
     gate_off = np.zeros(len(scores), bool)
     for i in range(len(scores)):
         if span_of[i] >= 0 and span_of[i] != current:  # took off: the daemon starts afresh
-            current, k, open_, decider = int(span_of[i]), 0, False, new_decider()
+            current, open_, decider = int(span_of[i]), False, new_decider()
         gate_off[i] = not decider.gate_active
-        due, k = k % every == 0, k + 1
+        due = (kgrid[i] // bundle.stride) % every == 0  # anchored to vehicle time, as the daemon
         skip = bool(calm[i]) and decider.gate_active  # as the daemon: no model on a calm window
         s = float(scores[i]) if due and not skip else None
         step = decider.step(int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due)
