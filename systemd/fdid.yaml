@@ -19,6 +19,13 @@ models: null
 # ./fdid-alerts.jsonl; null turns it off. SIGHUP (systemctl reload fdid) reopens it.
 alert_log: /var/lib/fdid/alerts.jsonl
 
+# What the daemon learnt about the vehicle (ids, armed and landed state, IMU source and rate),
+# written at most once a second, so that a restart (crash, kill -9, the watchdog) monitors from
+# the first samples instead of after seconds of probing. "auto" is $STATE_DIRECTORY/state.json
+# under systemd, else none; null turns it off. Not used when older than state_max_age_s.
+state_file: auto
+state_max_age_s: 60.0
+
 # More endpoints that get every STATUSTEXT, FDID_FAULT and HEARTBEAT (the input link always
 # does), e.g. a ground station on the radio link or the network.
 alerts_to: []

@@ -31,6 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "$STATE_DIRECTORY/alerts.jsonl under systemd, else ./fdid-alerts.jsonl)",
     )
     p.add_argument(
+        "--state-file",
+        metavar="PATH",
+        help="what was learnt about the vehicle, so a restart monitors at once (default: "
+        "$STATE_DIRECTORY/state.json under systemd, else none)",
+    )
+    p.add_argument(
         "--alerts-to",
         metavar="URL",
         action="append",
@@ -61,6 +67,7 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         "connect": args.connect,
         "models": args.models,
         "alert_log": args.alert_log,
+        "state_file": getattr(args, "state_file", None),
         "alerts_to": args.alerts_to,
         "system_id": args.system_id,
         "imu_source": args.imu_source,
@@ -103,6 +110,7 @@ def serve(cfg: DaemonConfig, pipeline: Any) -> int:
     from fdid.daemon.link import Link, check_url
     from fdid.daemon.notify import Notifier
     from fdid.daemon.service import RunFlags, Service
+    from fdid.daemon.statefile import StateFile
 
     if not cfg.connect:
         raise ConfigError("connect: give --connect URL or 'connect:' in the config")
@@ -110,6 +118,8 @@ def serve(cfg: DaemonConfig, pipeline: Any) -> int:
         check_url(url)
     path = cfg.alert_log_path()
     alert_log = AlertLog(path) if path is not None else None
+    state_path = cfg.state_file_path()
+    state = StateFile(state_path, cfg.state_max_age_s) if state_path is not None else None
 
     def link(url: str) -> Link:
         return Link(
@@ -123,6 +133,7 @@ def serve(cfg: DaemonConfig, pipeline: Any) -> int:
         [link(u) for u in cfg.alerts_to],
         alert_log,
         Notifier(),
+        state_file=state,
     )
     flags = RunFlags()
 

@@ -23,6 +23,10 @@ class DaemonConfig:
     connect: str | None = None  # pymavlink connection string of the autopilot link
     models: str | None = None  # model bundle folder; None: the shipped models/
     alert_log: str | None = AUTO  # JSON Lines file; auto: $STATE_DIRECTORY or cwd; None: off
+    # what was learnt about the vehicle, for a fast restart; auto: $STATE_DIRECTORY/state.json
+    # under systemd, else off; None: off
+    state_file: str | None = AUTO
+    state_max_age_s: float = 60.0  # an older state file is not used
     alerts_to: list[str] = field(default_factory=list)  # more endpoints that get every alert
     system_id: int | str = AUTO  # the vehicle to watch; auto: the first autopilot heartbeat
     imu_source: str = AUTO  # auto or one of fdid.imu.IMU_SOURCES
@@ -68,7 +72,13 @@ class DaemonConfig:
         for key in ("heartbeat_hz", "rate_grace_s", "reconnect_min_s", "stats_log_s"):
             if getattr(self, key) < 0:
                 raise ConfigError(f"{key}: must not be negative")
-        for key in ("rate_window_s", "imu_timeout_s", "source_probe_s", "reconnect_max_s"):
+        for key in (
+            "rate_window_s",
+            "imu_timeout_s",
+            "source_probe_s",
+            "reconnect_max_s",
+            "state_max_age_s",
+        ):
             if getattr(self, key) <= 0:
                 raise ConfigError(f"{key}: must be positive")
         if self.reconnect_max_s < self.reconnect_min_s:
@@ -80,6 +90,16 @@ class DaemonConfig:
         if isinstance(self.min_imu_rate_hz, str):
             return 0.9 * model_rate_hz
         return float(self.min_imu_rate_hz)
+
+    def state_file_path(self) -> Path | None:
+        """Where the state file goes: ``auto`` is ``$STATE_DIRECTORY/state.json`` under systemd,
+        else none; None: none."""
+        if not self.state_file:
+            return None
+        if self.state_file == AUTO:
+            state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+            return Path(state) / "state.json" if state else None
+        return Path(self.state_file)
 
     def alert_log_path(self) -> Path | None:
         """Where the alert log goes: ``auto`` is ``$STATE_DIRECTORY/alerts.jsonl`` under systemd
@@ -105,6 +125,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "connect": ("str", "none"),
     "models": ("str", "none"),
     "alert_log": ("str", "none"),
+    "state_file": ("str", "none"),
+    "state_max_age_s": ("float",),
     "alerts_to": ("list[str]",),
     "system_id": ("int", "auto"),
     "imu_source": ("str",),

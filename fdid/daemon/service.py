@@ -38,6 +38,7 @@ from fdid.daemon.outputs import (
     statustext,
 )
 from fdid.daemon.poller import Poller
+from fdid.daemon.statefile import Learnt, StateFile
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
 from fdid.events import Event
 from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
@@ -54,6 +55,8 @@ NOT_FORWARDED_REASON = "its event was not forwarded"
 # and the pipeline starts afresh at take-off, so a fault that persists is found again
 WAIT_FOR = {CHECKING_REASON: 5.0}
 MAX_WAITING = 64
+RESTORE_CONFIRM_S = 5.0  # a restored vehicle not heard from in this long is forgotten
+RESTORED_CHECK_S = 0.25  # after a restart the stream is trusted this soon (its rate was known)
 TIME_WORDS = {
     tg.REBOOT: "went back (vehicle reboot)",
     tg.STEP_BACK: "stepped back",
@@ -137,6 +140,7 @@ class Service:
         notifier: Notifier | None = None,
         event_sink: Callable[[Event], None] | None = None,
         wall_clock: Callable[[], float] = time.time,
+        state_file: StateFile | None = None,
     ) -> None:
         cfg = config
         self.cfg = cfg
@@ -147,6 +151,8 @@ class Service:
         self.notifier = notifier or Notifier({})
         self.event_sink = event_sink
         self.wall_clock = wall_clock
+        self.state_file = state_file
+        self._restored_at: float | None = None  # a restart took up the state file then
         self.scanner = FrameScanner(accept_mavlink1=True)
         self.accept_mavlink1 = cfg.accept_mavlink1
         self._decoder = dialect.new_mavlink()
@@ -325,7 +331,91 @@ class Service:
         detail = {"status": "clock", "reason": what}
         self.emit(Event("stream", self.last_time_usec, detail=detail))
 
+    def restore(self, now: float) -> bool:
+        """After a restart: take up the vehicle, its IMU source and whether it flies from the
+        state file (fresh, same link), so monitoring starts with the first samples instead of
+        after the source probe, the rate check and the landed-state wait."""
+        if self.state_file is None or self.link is None:
+            return False
+        learnt = self.state_file.load(self.link.url, self.wall_clock())
+        if learnt is None:
+            return False
+        cfg = self.cfg
+        if isinstance(cfg.system_id, int) and cfg.system_id != learnt.system_id:
+            return False
+        v = vmod.Vehicle(
+            learnt.system_id,
+            learnt.component_id,
+            learnt.mav_type,
+            learnt.autopilot,
+            learnt.armed,
+            learnt.landed_state,
+            now,
+            now - 60.0,  # picked long ago: no wait for a landed state
+        )
+        self.tracker.vehicle = v
+        if not isinstance(cfg.own_system_id, int):
+            self.outputs.mav.srcSystem = v.system_id
+            self.tracker.own_ids = (v.system_id, cfg.own_component_id)
+        self.selector.start(now)
+        source = learnt.source if cfg.imu_source in ("auto", learnt.source) else None
+        if source is not None:
+            self.selector.source = source
+            self._choose(source)
+            self.stream.check_s = min(self.stream.check_s, RESTORED_CHECK_S)
+        self._restored_at = now
+        log.warning(
+            "restart: vehicle %d (%s, %s, %s at %.0f Hz) taken up from %s, written %.1f s ago",
+            v.system_id,
+            "armed" if v.armed else "disarmed",
+            f"landed state {v.landed_state}",
+            source or "IMU source to be chosen",
+            learnt.rate_hz,
+            self.state_file.path,
+            self.wall_clock() - learnt.wall_time,
+        )
+        self._update_flying(now)
+        return True
+
+    def _forget_restored(self) -> None:
+        """The restored vehicle said nothing since the restart: start as if afresh."""
+        v = self.tracker.vehicle
+        log.warning(
+            "vehicle %s not heard from since the restart: forgetting it",
+            v.system_id if v else "?",
+        )
+        self._restored_at = None
+        self.tracker.vehicle = None
+        self.selector = ImuSelector(self.cfg.imu_source, self.cfg.source_probe_s)
+        self._imu_id = None
+        self._update_flying(self._now)
+
+    def _save_state(self, now: float) -> None:
+        v = self.tracker.vehicle
+        if self.state_file is None or self.link is None or v is None:
+            return
+        learnt = Learnt(
+            self.link.url,
+            v.system_id,
+            v.component_id,
+            v.mav_type,
+            v.autopilot,
+            v.armed,
+            v.landed_state,
+            self.selector.source,
+            self.stream.last_rate,
+            self.wall_clock(),
+        )
+        self.state_file.save(learnt, now)
+
     def _on_heartbeat(self, msg: Any, now: float) -> None:
+        v = self.tracker.vehicle
+        if (
+            self._restored_at is not None
+            and v is not None
+            and (msg.get_srcSystem(), msg.get_srcComponent()) == (v.system_id, v.component_id)
+        ):
+            self._restored_at = None  # heard from: the restored vehicle is confirmed
         if self.tracker.on_heartbeat(msg, now):
             v = self.tracker.vehicle
             assert v is not None
@@ -606,8 +696,11 @@ class Service:
         if self.cfg.heartbeat_hz > 0 and now >= self._next_heartbeat and self.link is not None:
             self._next_heartbeat = now + 1.0 / self.cfg.heartbeat_hz
             self.outputs.heartbeat(self._system_status())
+        if self._restored_at is not None and now - self._restored_at > RESTORE_CONFIRM_S:
+            self._forget_restored()
         if self.tracker.vehicle is not None:
             self._update_flying(now)
+            self._save_state(now)
             action = self.selector.poll(now)
             if action is not None:
                 what, name = action
@@ -742,6 +835,7 @@ class Service:
     def run(self, flags: RunFlags, clock: Callable[[], float] = time.monotonic) -> int:
         """Serve until ``flags.stop``; then close everything in order. Returns the exit code."""
         links = ([self.link] if self.link else []) + self.alert_links
+        self.restore(clock())
         try:
             while not flags.stop:
                 if flags.reopen_log:
