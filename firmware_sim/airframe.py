@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,25 +56,66 @@ class _Quiet:
         os.close(self._saved[1])
 
 
+F450_REST_HEIGHT_M = 0.152  # the bundled gear reaches 0.1524 m below the CG
+
+
+@dataclass(frozen=True)
+class AirframeSpec:
+    """Which JSBSim aircraft to load: our F450 (``inertia_kgm2`` None) or one written for a
+    designed vehicle (``airframe_xml.write_aircraft``)."""
+
+    fixed_mass_kg: float = FIXED_MASS_KG
+    rest_height_m: float = F450_REST_HEIGHT_M
+    vehicle: object | None = None  # a designed firmware_sim.vehicle.Vehicle
+    inertia_kgm2: tuple[float, float, float] | None = None
+
+
+def _load(fdm, model: str) -> bool:
+    import jsbsim
+
+    root = Path(jsbsim.get_default_root_dir())
+    fdm.set_debug_level(0)
+    fdm.set_aircraft_path("aircraft")
+    fdm.set_engine_path(str(root / "engine"))
+    fdm.set_systems_path(str(root / "systems"))
+    return bool(fdm.load_model(model))
+
+
 class Airframe:
-    """JSBSim F450 rigid body, gear and aerodynamics, stepped at ``rate_hz``."""
+    """JSBSim rigid body, gear and aerodynamics of our F450 or of a designed vehicle, stepped at
+    ``rate_hz``."""
 
     _FORCES = ("rotor_fx", "rotor_fy", "rotor_fz")
     _MOMENTS = ("rotor_mx", "rotor_my", "rotor_mz")
 
-    def __init__(self, rate_hz: float, mass_kg: float = 1.4, seed: int = 0) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        mass_kg: float = 1.4,
+        seed: int = 0,
+        spec: AirframeSpec | None = None,
+    ) -> None:
         import jsbsim
 
+        spec = spec or AirframeSpec()
+        self.spec = spec
         self.rate_hz = rate_hz
         self.dt = 1.0 / rate_hz
         with _Quiet():
-            fdm = jsbsim.FGFDMExec(str(AIRCRAFT_DIR.parent), None)
-            fdm.set_debug_level(0)
-            fdm.set_aircraft_path("aircraft")
-            fdm.set_engine_path(str(Path(jsbsim.get_default_root_dir()) / "engine"))
-            fdm.set_systems_path(str(Path(jsbsim.get_default_root_dir()) / "systems"))
-            if not fdm.load_model("F450"):
-                raise SimulationError("JSBSim could not load firmware_sim's F450 airframe")
+            if spec.vehicle is None:
+                fdm = jsbsim.FGFDMExec(str(AIRCRAFT_DIR.parent), None)
+                ok = _load(fdm, "F450")
+            else:
+                from firmware_sim.airframe_xml import write_aircraft
+
+                # JSBSim reads the files while loading only: a temporary folder will do
+                with tempfile.TemporaryDirectory(prefix="firmware-sim-") as tmp:
+                    assert spec.inertia_kgm2 is not None
+                    write_aircraft(spec.vehicle, spec.inertia_kgm2, Path(tmp), "vehicle")  # type: ignore[arg-type]
+                    fdm = jsbsim.FGFDMExec(tmp, None)
+                    ok = _load(fdm, "vehicle")
+            if not ok:
+                raise SimulationError("JSBSim could not load firmware_sim's airframe")
         fdm.set_dt(self.dt)
         self.fdm = fdm
         self.jsbsim_version = jsbsim.__version__
@@ -118,7 +160,7 @@ class Airframe:
         self._lon0 = math.radians(HOME_LON_DEG)
         self._coslat0 = math.cos(self._lat0)
         self.mass_kg = mass_kg
-        fdm["inertia/pointmass-weight-lbs[0]"] = (mass_kg - FIXED_MASS_KG) * KG_LBS
+        fdm["inertia/pointmass-weight-lbs[0]"] = (mass_kg - spec.fixed_mass_kg) * KG_LBS
         for name in ("simulation/randomseed", "atmosphere/randomseed"):  # turbulence draws
             node(name).set_double_value(float(seed % 2**31))
 
@@ -128,7 +170,7 @@ class Airframe:
         fdm["ic/lat-geod-deg"] = HOME_LAT_DEG
         fdm["ic/long-gc-deg"] = HOME_LON_DEG
         fdm["ic/terrain-elevation-ft"] = 0.0
-        fdm["ic/h-agl-ft"] = max(height_m, 0.152) / FT_M  # the gear reaches 0.1524 m below the CG
+        fdm["ic/h-agl-ft"] = max(height_m, self.spec.rest_height_m) / FT_M
         fdm["ic/psi-true-deg"] = math.degrees(yaw_rad)
         fdm["ic/phi-deg"] = 0.0
         fdm["ic/theta-deg"] = 0.0

@@ -13,7 +13,7 @@ import sys
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ from firmware_sim.errors import ConfigError
 from firmware_sim.faults import PARTIAL_FACTOR_RANGE, PROP_LOSS_CLASSES, FaultSpec
 from firmware_sim.mavlink_out import OUTPUT_MODES
 from firmware_sim.missions import MISSIONS
+from firmware_sim.vehicle import member_for_seed, resolve_vehicle
 
 KINDS = ("none", "prop_loss", "partial")
 MANIFEST = "campaign.json"
@@ -37,7 +38,7 @@ class CampaignSpec:
 
     flights: int
     seed: int
-    imu_hz: float = 200.0
+    imu_hz: float | None = 200.0  # None: each vehicle's own rate (the f450's is 200 Hz)
     duration_s: float = 40.0
     kinds: tuple[str, ...] = KINDS
     missions: tuple[str, ...] = tuple(MISSIONS)
@@ -45,10 +46,20 @@ class CampaignSpec:
     # their rate from the start, as if the daemon had asked: None the IMU rate, 0 the autopilot's
     # own default (2 Hz, ArduPilot's RC_CHAN stream)
     output_hz: float | None = None
+    # presets, "random:N", "random" (a new family member each flight) or "family:N" (N members
+    # drawn for this campaign's seed), dealt across the flights
+    vehicles: tuple[str, ...] = ("f450",)
 
     def validate(self) -> None:
         if self.flights < 1:
             raise ConfigError("a campaign needs at least one flight")
+        if not self.vehicles:
+            raise ConfigError("a campaign needs at least one vehicle")
+        for name in self.vehicles:
+            if name not in ("random", "family") and not name.startswith("family:"):
+                resolve_vehicle(name)
+            elif name.startswith("family:") and not name[7:].isdigit():
+                raise ConfigError(f"vehicles {name!r}: expected family:N, N a count")
         bad = [k for k in self.kinds if k not in KINDS]
         if bad or not self.kinds:
             raise ConfigError(f"--kinds {','.join(self.kinds)}: choose from {', '.join(KINDS)}")
@@ -60,20 +71,34 @@ class CampaignSpec:
         if self.outputs not in OUTPUT_MODES:
             modes = ", ".join(OUTPUT_MODES)
             raise ConfigError(f"outputs {self.outputs!r}: expected one of {modes}")
-        hz = self.output_hz
-        if hz is not None and (not 0.0 <= hz <= self.imu_hz or (self.outputs == "none" and hz)):
-            raise ConfigError(f"output rate {hz:g} Hz: expected 0..{self.imu_hz:g} with outputs")
+        hz, top = self.output_hz, self.imu_hz or 1000.0
+        if hz is not None and (not 0.0 <= hz <= top or (self.outputs == "none" and hz)):
+            raise ConfigError(f"output rate {hz:g} Hz: expected 0..{top:g} with outputs")
 
-    def start_output_hz(self) -> float | None:
-        """The rate the flights' outputs start at (None: the autopilot's default or no outputs)."""
+    def start_output_hz(self, imu_hz: float) -> float | None:
+        """The rate a flight's outputs start at (None: the autopilot's default or no outputs);
+        ``imu_hz`` is the flight's IMU rate (the most it may be)."""
         if self.outputs == "none":
             return None
-        return self.imu_hz if self.output_hz is None else (self.output_hz or None)
+        return imu_hz if self.output_hz is None else (min(self.output_hz, imu_hz) or None)
+
+    def vehicle_names(self) -> list[str]:
+        """The vehicles to deal: ``family:N`` expanded to its N members (``random`` stays)."""
+        names: list[str] = []
+        for name in self.vehicles:
+            if name.startswith("family:"):
+                for j in range(int(name[7:])):
+                    seq = np.random.SeedSequence([self.seed, 0xFA, j])
+                    names.append(f"random:{int(seq.generate_state(1)[0])}")
+            else:
+                names.append("random" if name == "family" else name)
+        return names
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["kinds"] = list(self.kinds)
         d["missions"] = list(self.missions)
+        d["vehicles"] = list(self.vehicles)
         return d
 
 
@@ -86,6 +111,7 @@ class PlannedFlight:
     mission: str
     fault: FaultSpec
     seed: int
+    vehicle: str = "f450"  # a preset or random:N (what the flight flies)
 
 
 def _categories(kinds: tuple[str, ...]) -> list[tuple[str, tuple[int, ...]]]:
@@ -124,7 +150,26 @@ def plan(spec: CampaignSpec) -> list[PlannedFlight]:
             fault = FaultSpec()
         seed = int(np.random.SeedSequence([spec.seed, i]).generate_state(1)[0])
         flights.append(PlannedFlight(i, f"flight_{i:05d}", mission_deck.pop(), fault, seed))
-    return flights
+    return _deal_vehicles(spec, flights)
+
+
+def _deal_vehicles(spec: CampaignSpec, flights: list[PlannedFlight]) -> list[PlannedFlight]:
+    """Vehicles dealt round-robin from shuffled decks (their own generator, so the rest of the
+    plan is that of a one-vehicle campaign); ``random`` gives each flight its own member."""
+    names = spec.vehicle_names()
+    if names == ["f450"]:
+        return flights
+    rng = np.random.default_rng([spec.seed, 0x7E])
+    deck: list[str] = []
+    out = []
+    for f in flights:
+        if not deck:
+            deck = [names[j] for j in rng.permutation(len(names))]
+        name = deck.pop()
+        if name == "random":
+            name = f"random:{member_for_seed(f.seed)}"
+        out.append(replace(f, vehicle=name))
+    return out
 
 
 def fly_one(planned: PlannedFlight, spec: CampaignSpec, out: Path) -> dict[str, Any]:
@@ -138,10 +183,14 @@ def fly_one(planned: PlannedFlight, spec: CampaignSpec, out: Path) -> dict[str, 
         fault=planned.fault,
         seed=planned.seed,
         imu_hz=spec.imu_hz,
+        vehicle=planned.vehicle,
     )
     flight = Flight(config)
     streamer = Streamer(
-        config.imu_hz, flight.physics_hz, outputs=spec.outputs, output_hz=spec.start_output_hz()
+        flight.imu_hz,
+        flight.physics_hz,
+        outputs=spec.outputs,
+        output_hz=spec.start_output_hz(flight.imu_hz),
     )
     tlog = out / f"{planned.name}.tlog"
     part = tlog.with_suffix(".tlog.part")
@@ -174,7 +223,9 @@ def _check_manifest(out: Path, spec: CampaignSpec) -> None:
             have = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"{path}: unreadable campaign manifest ({exc})") from None
-        same = {k: v for k, v in (have.get("spec") or {}).items() if k != "flights"}
+        # a manifest from before vehicles were chosen flew the f450
+        have_spec = {"vehicles": ["f450"], **(have.get("spec") or {})}
+        same = {k: v for k, v in have_spec.items() if k != "flights"}
         if same != {k: v for k, v in wanted["spec"].items() if k != "flights"}:
             raise ConfigError(
                 f"{out} holds a campaign with other settings ({have.get('spec')}); "
@@ -241,9 +292,11 @@ def summarise(out: Path, flights: list[PlannedFlight]) -> dict[str, Any]:
         m["flights"] += 1
         m["max_tilt_deg"] = max(m["max_tilt_deg"], lab["stats"]["max_tilt_deg"])
         m["max_track_err_m"] = max(m["max_track_err_m"], lab["stats"]["max_track_err_m"])
+    vehicles = Counter((lab.get("vehicle") or {}).get("name", "f450") for lab in labels)
     return {
         "flights": len(labels),
         "flight_hours": round(hours, 4),
+        "vehicles": dict(sorted(vehicles.items())),
         "by_kind": dict(kinds),
         "by_class": dict(sorted(classes.items())),
         "normal": {

@@ -48,6 +48,7 @@ def _positive(kind: type):
 def build_parser() -> argparse.ArgumentParser:
     from firmware_sim.environment import TURBULENCE_LEVELS
     from firmware_sim.missions import MISSIONS
+    from firmware_sim.vehicle import PRESETS
 
     p = _Parser(prog="firmware-sim", description=__doc__.split("\n\n")[0].replace("``", ""))
     p.add_argument("-v", "--verbose", action="store_true", help="log debug detail to stderr")
@@ -95,7 +96,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--mass",
         type=_positive(float),
         metavar="KG",
-        help="take-off mass, 0.98..1.82 kg (default 1.4)",
+        help="take-off mass within the vehicle's payload range (f450: 0.98..1.82 kg, default "
+        "the vehicle's nominal mass, 1.4 kg)",
+    )
+    fly.add_argument(
+        "--vehicle",
+        default="f450",
+        metavar="NAME",
+        help=f"{', '.join(PRESETS)}, random (drawn from the seed) or random:N (family member N; "
+        "default f450)",
     )
     fly.add_argument(
         "--seed", type=_non_negative_int, default=0, help="seed of everything random (default 0)"
@@ -103,9 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument(
         "--imu-hz",
         type=_positive(float),
-        default=200.0,
         metavar="N",
-        help="IMU sample and stream rate, 25..1000 (default 200)",
+        help="IMU sample and stream rate, 25..1000 (default: the vehicle's; 200 for the f450)",
     )
     fly.add_argument(
         "--duration",
@@ -150,7 +158,19 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--out", type=Path, required=True, metavar="DIR")
     camp.add_argument("--seed", type=_non_negative_int, required=True, metavar="N")
     camp.add_argument("--workers", type=_positive(int), metavar="N", help="default: all cores")
-    camp.add_argument("--imu-hz", type=_positive(float), default=200.0, metavar="N")
+    camp.add_argument(
+        "--imu-hz",
+        type=_positive(float),
+        metavar="N",
+        help="IMU rate of every flight (default: each vehicle's own; 200 for the f450)",
+    )
+    camp.add_argument(
+        "--vehicles",
+        default="f450",
+        metavar="LIST|family",
+        help="vehicles dealt across the flights, comma-separated: presets, random:N, family (a "
+        "new family member each flight) or family:N (N members drawn for the seed; default f450)",
+    )
     camp.add_argument(
         "--duration",
         type=_positive(float),
@@ -207,15 +227,16 @@ def _add_output_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _output_hz(args: argparse.Namespace) -> float | None:
-    """The output rate to start with (None: the autopilot's default), checked."""
+def _output_hz(args: argparse.Namespace, imu_hz: float) -> float | None:
+    """The output rate to start with (None: the autopilot's default), checked against the
+    flight's IMU rate."""
     if args.outputs == "none":
         if args.output_hz:
             raise ConfigError("--output-hz needs --outputs servo or actuator")
         return None
-    hz = args.imu_hz if args.output_hz is None else args.output_hz
-    if hz < 0 or hz > args.imu_hz:
-        raise ConfigError(f"--output-hz {hz:g}: expected 0..{args.imu_hz:g} (the IMU rate)")
+    hz = imu_hz if args.output_hz is None else args.output_hz
+    if hz < 0 or hz > imu_hz:
+        raise ConfigError(f"--output-hz {hz:g}: expected 0..{imu_hz:g} (the IMU rate)")
     return hz or None
 
 
@@ -228,6 +249,7 @@ def _fly(args: argparse.Namespace) -> int:
     from firmware_sim.link import open_link
     from firmware_sim.mavlink_out import Streamer, TlogWriter
     from firmware_sim.motors import MotorConfig
+    from firmware_sim.vehicle import resolve_vehicle
 
     if args.fault:
         fault = parse_prop_loss(args.fault, args.at)
@@ -239,9 +261,10 @@ def _fly(args: argparse.Namespace) -> int:
         fault = FaultSpec()
     if not 0.0 <= args.wind <= 20.0:
         raise ConfigError(f"--wind {args.wind:g}: expected 0..20 m/s")
-    mass = 1.4 if args.mass is None else args.mass
-    if not 0.98 <= mass <= 1.82:
-        raise ConfigError(f"--mass {mass:g}: expected 0.98..1.82 kg (1.4 kg ±30 %)")
+    vehicle = resolve_vehicle(args.vehicle, args.seed)
+    lo, hi = (round(vehicle.mass_kg * x, 3) for x in vehicle.payload_range)
+    if args.mass is not None and not lo <= args.mass <= hi:
+        raise ConfigError(f"--mass {args.mass:g}: expected {lo:g}..{hi:g} kg for {vehicle.name}")
     rng = np.random.default_rng([args.seed, 1])
     level = args.turbulence or ("moderate" if args.wind > 0 else "none")
     turbulence = TURBULENCE_LEVELS.index(level)
@@ -249,7 +272,7 @@ def _fly(args: argparse.Namespace) -> int:
         wind_speed_ms=args.wind,
         wind_from_deg=round(float(rng.uniform(0, 360)), 1),
         turbulence_severity=turbulence,
-        mass_kg=mass,
+        mass_kg=args.mass,
     )
     config = FlightConfig(
         mission=args.mission,
@@ -261,11 +284,12 @@ def _fly(args: argparse.Namespace) -> int:
         system_id=args.system_id,
         motor=MotorConfig(esc_hz=args.esc_hz),
         boot_time_usec=args.boot_usec,
+        vehicle=vehicle,
     )
-    output_hz = _output_hz(args)
     flight = Flight(config)
+    output_hz = _output_hz(args, flight.imu_hz)
     streamer = Streamer(
-        config.imu_hz,
+        flight.imu_hz,
         flight.physics_hz,
         system_id=args.system_id,
         outputs=args.outputs,
@@ -309,7 +333,8 @@ def _fly(args: argparse.Namespace) -> int:
     outputs = f"; {out['message']} at {out['rate_hz']:g} Hz" if out["message"] else "; no outputs"
     print(
         f"flew {label['mission']} for {st['duration_s']:.2f} s, fault {f['label']} {onset}; "
-        f"wind {label['wind_ms']:g} m/s, mass {label['mass_kg']:g} kg; "
+        f"vehicle {label['vehicle']['name']}, wind {label['wind_ms']:g} m/s, "
+        f"mass {label['mass_kg']:g} kg; "
         f"{st['imu_samples']} IMU samples at {label['imu_hz']:g} Hz{outputs}; "
         f"max tilt {st['max_tilt_deg']:.1f} deg, max tracking error {st['max_track_err_m']:.2f} m"
         + (f"; recorded {args.record}" if args.record else "")
@@ -321,10 +346,15 @@ def _campaign(args: argparse.Namespace) -> int:
     from firmware_sim.campaign import CampaignSpec, run_campaign
 
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    vehicles = tuple(v.strip().lower() for v in args.vehicles.split(",") if v.strip())
+    imu_hz = args.imu_hz
+    if imu_hz is None and vehicles == ("f450",):
+        imu_hz = 200.0  # as campaign.json has always said for the f450
     spec = CampaignSpec(
         flights=args.flights,
         seed=args.seed,
-        imu_hz=args.imu_hz,
+        imu_hz=imu_hz,
+        vehicles=vehicles,
         duration_s=args.duration,
         kinds=kinds,
         outputs=args.outputs,

@@ -22,6 +22,7 @@ from firmware_sim.rotors import Rotors
 
 GRAVITY_MSS = 9.80665
 YAW_HEADROOM = 0.2  # share of a motor's full thrust that yaw may move it by
+MIN_LEAN_RAD = math.radians(10.0)  # the thrust-headroom lean limit never goes below this
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,10 @@ class ControllerConfig:
     rate_i: tuple[float, float, float] = (6.0, 6.0, 3.0)
     rate_d: tuple[float, float, float] = (0.5, 0.5, 0.0)
     rate_i_limit: float = 2.0  # rad/s-equivalent cap on the rate integrators
+    # lean-angle limit from thrust headroom (ArduPilot's althold lean angle): the tilt stays where
+    # the lift needs at most this share of the four rotors' full thrust; 0 turns it off (the F450,
+    # whose thrust-to-weight of 4.5 never reaches it)
+    lean_margin: float = 0.0
 
 
 @dataclass
@@ -257,6 +262,11 @@ class FlightController:
         # (little lift) does not turn a modest horizontal demand into a steep bank
         lift_t = lift if lift > 0.7 * GRAVITY_MSS else 0.7 * GRAVITY_MSS
         max_tilt = sp.max_tilt_rad if sp.max_tilt_rad is not None else c.max_tilt_rad
+        if c.lean_margin > 0.0:
+            cos_min = c.nominal_mass_kg * lift_t / (c.lean_margin * 4.0 * self.mixer.max_thrust_n)
+            lean = math.acos(cos_min) if cos_min < 1.0 else 0.0
+            lean = lean if lean > MIN_LEAN_RAD else MIN_LEAN_RAD
+            max_tilt = lean if lean < max_tilt else max_tilt
         axy_max = lift_t * math.tan(max_tilt)
         axy = math.hypot(ax, ay)
         if axy > axy_max:

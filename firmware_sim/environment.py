@@ -35,7 +35,7 @@ class Environment:
     turbulence_severity: int = 0  # 0 none, 1 light, 2 moderate, 3 severe (TURBULENCE_LEVELS)
     gust_rate_per_min: float = 0.0
     gust_max_ms: float = 0.0
-    mass_kg: float = 1.4
+    mass_kg: float | None = None  # take-off mass; None: the vehicle's nominal mass
 
     def __post_init__(self) -> None:
         if not 0 <= self.turbulence_severity < len(TURBULENCE_LEVELS):
@@ -45,15 +45,21 @@ class Environment:
             )
         if not 0.0 <= self.wind_speed_ms <= 30.0:
             raise ConfigError(f"wind {self.wind_speed_ms} m/s: expected 0..30")
-        if not 0.5 <= self.mass_kg <= 3.0:
-            raise ConfigError(f"mass {self.mass_kg} kg: expected 0.98..1.82 (1.4 kg ±30 %)")
+        if self.mass_kg is not None and not 0.2 <= self.mass_kg <= 8.0:
+            raise ConfigError(f"mass {self.mass_kg} kg: expected 0.2..8 (the vehicle's ±30 %)")
 
     def as_dict(self) -> dict:
         return asdict(self)
 
     @staticmethod
-    def draw(rng: np.random.Generator, wind_ms: float | None = None) -> Environment:
-        """A random environment: wind 0–10 m/s, turbulence of random severity, gusts, mass ±30 %."""
+    def draw(
+        rng: np.random.Generator,
+        wind_ms: float | None = None,
+        nominal_mass_kg: float = 1.4,
+        payload_range: tuple[float, float] = (0.7, 1.3),
+    ) -> Environment:
+        """A random environment: wind 0–10 m/s, turbulence of random severity, gusts, and the
+        take-off mass within ``payload_range`` of the vehicle's nominal mass (F450: ±30 %)."""
         speed = float(rng.uniform(0.0, 10.0)) if wind_ms is None else wind_ms
         return Environment(
             wind_speed_ms=round(speed, 2),
@@ -61,11 +67,11 @@ class Environment:
             turbulence_severity=int(rng.choice(4, p=[0.2, 0.35, 0.35, 0.1])),
             gust_rate_per_min=round(float(rng.uniform(0.0, 4.0)), 2),
             gust_max_ms=round(float(rng.uniform(0.0, 2.0 + 0.2 * speed)), 2),
-            mass_kg=round(1.4 * float(rng.uniform(0.7, 1.3)), 3),
+            mass_kg=round(nominal_mass_kg * float(rng.uniform(*payload_range)), 3),
         )
 
     @staticmethod
-    def calm(wind_ms: float = 0.0, mass_kg: float = 1.4) -> Environment:
+    def calm(wind_ms: float = 0.0, mass_kg: float | None = None) -> Environment:
         if not 0.0 <= wind_ms <= 30.0:
             raise ConfigError(f"wind {wind_ms} m/s: expected 0..30")
         return Environment(wind_speed_ms=wind_ms, mass_kg=mass_kg)

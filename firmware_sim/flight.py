@@ -10,22 +10,26 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from firmware_sim import __version__
-from firmware_sim.airframe import Airframe, TrueState
+from firmware_sim.airframe import Airframe, AirframeSpec, TrueState
+from firmware_sim.airframe_xml import fixed_mass_kg
 from firmware_sim.controller import FlightController
+from firmware_sim.design import VehicleModel, build
 from firmware_sim.environment import Environment, WindField, turbulence_w20_ms
 from firmware_sim.errors import ConfigError, SimulationError
 from firmware_sim.faults import FaultSpec
 from firmware_sim.imu import EARTH_FIELD_NED_GAUSS, ImuModel, ImuSample, ImuSpec, body_from_ned
+from firmware_sim.imu_vehicle import ImuTiming, VehicleImuModel
 from firmware_sim.mavlink_out import Streamer, Telemetry
 from firmware_sim.missions import Mission, make_mission
 from firmware_sim.motors import AVIONICS_CURRENT_A, Battery, MotorConfig, MotorSet
-from firmware_sim.rotors import Rotors, load_bundled
+from firmware_sim.rotors import Rotors
+from firmware_sim.vehicle import Vehicle, resolve_vehicle
 
 GRAVITY_MSS = 9.80665
 IMU_HZ_RANGE = (25.0, 1000.0)
@@ -47,17 +51,19 @@ class FlightConfig:
     duration_s: float = 30.0
     fault: FaultSpec = field(default_factory=FaultSpec)
     seed: int = 0
-    imu_hz: float = 200.0
+    imu_hz: float | None = 200.0  # None: the vehicle's own rate (200 Hz for the f450)
     wind_ms: float | None = None  # None: drawn from the seed with turbulence and gusts
     environment: Environment | None = None  # overrides the drawn one entirely
     imu_spec: ImuSpec | None = None
     system_id: int = 1
     motor: MotorConfig = field(default_factory=MotorConfig)  # output stage, ESC, spreads
     boot_time_usec: int | None = None  # vehicle time at flight start; None: drawn (15-120 s)
+    # a preset's name, "random" (drawn from the seed), "random:N" (family member N) or a Vehicle
+    vehicle: str | Vehicle = "f450"
 
     def validate(self) -> None:
         lo, hi = IMU_HZ_RANGE
-        if not lo <= self.imu_hz <= hi:
+        if self.imu_hz is not None and not lo <= self.imu_hz <= hi:
             raise ConfigError(f"IMU rate {self.imu_hz:g} Hz: expected {lo:g}..{hi:g}")
         if not 0.5 <= self.duration_s <= 3600.0:
             raise ConfigError(f"duration {self.duration_s:g} s: expected 0.5..3600")
@@ -113,13 +119,26 @@ class Flight:
     def __init__(self, config: FlightConfig) -> None:
         config.validate()
         self.config = config
+        vehicle = config.vehicle
+        if not isinstance(vehicle, Vehicle):
+            vehicle = resolve_vehicle(vehicle, config.seed)
+        self.vehicle = vehicle
+        self.model: VehicleModel = build(vehicle)
+        self.imu_hz = float(config.imu_hz or vehicle.imu_hz or 200.0)
+        config = replace(config, imu_hz=self.imu_hz)
+        config.validate()
+        self.config = config
         seeds = np.random.SeedSequence(config.seed).spawn(8)
         rng = [np.random.default_rng(s) for s in seeds]
-        self.environment = config.environment or (
-            Environment.draw(rng[0], config.wind_ms)
+        nominal, payload = vehicle.mass_kg, vehicle.payload_range
+        environment = config.environment or (
+            Environment.draw(rng[0], config.wind_ms, nominal, payload)
             if config.wind_ms is None or config.wind_ms > 0
-            else Environment.calm(0.0, round(1.4 * float(rng[0].uniform(0.7, 1.3)), 3))
+            else Environment.calm(0.0, round(nominal * float(rng[0].uniform(*payload)), 3))
         )
+        if environment.mass_kg is None:
+            environment = replace(environment, mass_kg=nominal)
+        self.environment = environment
         self.mission: Mission = make_mission(config.mission, rng[1], config.duration_s)
         self.fault = self._onset(config.fault, rng[2])
         self.boot_usec = int(rng[3].integers(15_000_000, 120_000_000))
@@ -127,21 +146,58 @@ class Flight:
             self.boot_usec = config.boot_time_usec
         self.turbulence_seed = int(rng[3].integers(1, 2**31 - 1))
         self.physics_hz = physics_rate_hz(config.imu_hz)
-        geometry, params = load_bundled()
+        model = self.model
+        self.motor_config = motor = model.motor_config(config.motor)
+        motor.validate()
         # the motors as built and the battery: drawn from their own stream, so that adding them
         # left every other draw of a seed (environment, mission, fault, IMUs, wind) as it was
-        self.motor_set = MotorSet.draw(rng[7], config.motor)
-        self.battery = Battery.draw(rng[7], config.motor)
-        self.rotors = Rotors(geometry, params, self.motor_set)
-        self.controller = FlightController(self.rotors, motor=config.motor)
+        self.motor_set = MotorSet.draw(rng[7], motor)
+        self.battery = Battery.draw(rng[7], motor)
+        self.rotors = Rotors(
+            model.geometry, model.rotor, self.motor_set, vehicle.mass_kg, model.hub_height_m
+        )
+        self.controller = FlightController(self.rotors, model.controller, motor=motor)
         self._outputs_label: dict[str, Any] | None = None
-        hover_w = self.rotors.speed_for_thrust(self.environment.mass_kg * GRAVITY_MSS / 4.0)
-        self.imus = (
-            ImuModel(rng[4], config.imu_hz, hover_w, config.imu_spec, 35.0),
-            ImuModel(rng[5], config.imu_hz, hover_w, config.imu_spec, 38.0),
+        hover_w = self.rotors.speed_for_thrust(environment.mass_kg * GRAVITY_MSS / 4.0)
+        self.imus = self._make_imus(rng[4], rng[5], hover_w)
+        # the logger's time stamps: their own stream (none for the f450: no jitter, no drops)
+        self.imu_timing = (
+            ImuTiming(
+                np.random.default_rng([config.seed, 0x1A7]),
+                config.imu_hz,
+                vehicle.imu_jitter_us,
+                vehicle.imu_drop_rate,
+            )
+            if vehicle.imu_jitter_us or vehicle.imu_drop_rate
+            else None
         )
         self.wind = WindField(self.environment, rng[6], config.duration_s)
         self.stats = FlightStats()
+
+    def _make_imus(self, rng0: np.random.Generator, rng1: np.random.Generator, hover_w: float):
+        """The two IMUs: the F450's model, or the vehicle's with filters and harmonics."""
+        v, cfg = self.vehicle, self.config
+        hz = cfg.imu_hz
+        assert hz is not None
+        spec = cfg.imu_spec if (cfg.imu_spec is not None or v.bundled) else self.model.imu_spec()
+        if not v.imu_extras:
+            return (
+                ImuModel(rng0, hz, hover_w, spec, 35.0),
+                ImuModel(rng1, hz, hover_w, spec, 38.0),
+            )
+        kw = {
+            "scale_error": v.scale_error,
+            "blade_pass_ratio": v.blade_pass_ratio,
+            "frame_hz": v.frame_hz,
+            "frame_damping": v.frame_damping,
+            "gyro_filter_hz": v.gyro_filter_hz,
+            "accel_filter_hz": v.accel_filter_hz,
+        }
+        spec = spec or ImuSpec()
+        return (
+            VehicleImuModel(rng0, hz, hover_w, spec, 35.0, **kw),
+            VehicleImuModel(rng1, hz, hover_w, spec, 38.0, **kw),
+        )
 
     def _onset(self, fault: FaultSpec, rng: np.random.Generator) -> FaultSpec:
         """Fix a random onset: airborne, at least 3 s in, in any phase of the mission."""
@@ -172,7 +228,13 @@ class Flight:
         env = self.environment
         hz = self.physics_hz
         dt = 1.0 / hz
-        af = Airframe(hz, env.mass_kg, self.turbulence_seed)
+        v = self.vehicle
+        spec = (
+            AirframeSpec()
+            if v.bundled
+            else AirframeSpec(fixed_mass_kg(v), v.leg_m, v, self.model.inertia_kgm2)
+        )
+        af = Airframe(hz, env.mass_kg, self.turbulence_seed, spec)
         mission = self.mission
         af.initialise(0.0 if mission.on_ground else -mission.start_pos[2], mission.start_yaw)
         af.set_turbulence(turbulence_w20_ms(env.turbulence_severity, env.wind_speed_ms))
@@ -190,7 +252,7 @@ class Flight:
         stop_hold = 0.0
         # the motor chain: the autopilot's PWM, the ESC's duty (taken at the ESC's own rate) and
         # the battery's voltage under the last step's load
-        motor = cfg.motor
+        motor = self.motor_config
         pwm = fc.disarmed()
         pwm_lo = motor.pwm_min_us
         duty_per_us = 1.0 / (motor.pwm_max_us - motor.pwm_min_us)
@@ -222,6 +284,7 @@ class Flight:
         boot_usec = self.boot_usec
         vib = _vib_gain(rotors.health)
         phase = mission.phase(0.0)
+        timing = self.imu_timing
         while True:
             t = k * dt
             if k >= onset_step:
@@ -288,12 +351,25 @@ class Flight:
                     rotors.speed_rads,
                 )
                 blade = rotors.phase_rad
-                s0 = imu0.sample(t_usec, sf, rate, field, speeds, blade, vib)
-                s1 = imu1.sample(t_usec, sf, rate, field, speeds, blade, vib)
-                send_imu(t_usec, s0, s1)
-                stats.imu_samples += 1
-                if on_sample is not None:
-                    on_sample(t_usec, state, s0, s1)
+                if timing is None:
+                    s0 = imu0.sample(t_usec, sf, rate, field, speeds, blade, vib)
+                    s1 = imu1.sample(t_usec, sf, rate, field, speeds, blade, vib)
+                    send_imu(t_usec, s0, s1)
+                    stats.imu_samples += 1
+                    if on_sample is not None:
+                        on_sample(t_usec, state, s0, s1)
+                else:  # a logger's jittered stamps and dropped samples (the filters run on)
+                    jitter_us, dropped = timing.next()
+                    stamp = t_usec + jitter_us
+                    s0 = imu0.sample(stamp, sf, rate, field, speeds, blade, vib)
+                    s1 = imu1.sample(stamp, sf, rate, field, speeds, blade, vib)
+                    if dropped:
+                        streamer.skip_imu(t_usec)
+                    else:
+                        send_imu(t_usec, s0, s1, stamp)
+                        stats.imu_samples += 1
+                        if on_sample is not None:
+                            on_sample(stamp, state, s0, s1)
             if out_due(t_usec):
                 send_out(t_usec, pwm)
             if k % telemetry_every == 0 and streamer.telemetry_due(t_usec):
@@ -385,7 +461,7 @@ class Flight:
         """The output stage's parameters and each motor's drawn coefficients (motor 1 first)."""
         m = self.motor_set
         stage = {
-            k: v for k, v in self.config.motor.as_dict().items() if not k.startswith("battery")
+            k: v for k, v in self.motor_config.as_dict().items() if not k.startswith("battery")
         }
         return {
             **stage,
@@ -394,6 +470,36 @@ class Flight:
             "torque_factor": list(m.torque_factor),
             "inertia_factor": list(m.inertia_factor),
             "time_constant_s": [round(x, 6) for x in self.rotors.time_constants_s()],
+        }
+
+    def imu_label(self) -> dict[str, Any]:
+        """The IMUs as flown: rate, the logger's jitter and drops, filters, and each IMU's draws."""
+        v, t = self.vehicle, self.imu_timing
+        imus = []
+        for imu in self.imus:
+            d = (
+                imu.label()
+                if isinstance(imu, VehicleImuModel)
+                else {
+                    "accel_bias_mss": [round(x, 5) for x in imu.accel_bias],
+                    "gyro_bias_rads": [round(x, 6) for x in imu.gyro_bias],
+                    "imbalance": [round(x, 4) for x in imu.imbalance],
+                }
+            )
+            imus.append(d)
+        spec = self.imus[0].spec
+        return {
+            "rate_hz": self.imu_hz,
+            "jitter_us": v.imu_jitter_us if t else 0.0,
+            "drop_rate": v.imu_drop_rate if t else 0.0,
+            "dropped": t.dropped if t else 0,
+            "gyro_filter_hz": v.gyro_filter_hz,
+            "accel_filter_hz": v.accel_filter_hz,
+            "accel_noise_mss": spec.accel_noise_mss,
+            "gyro_noise_rads": spec.gyro_noise_rads,
+            "vib_accel_mss": spec.vib_accel_mss,
+            "vib_gyro_rads": spec.vib_gyro_rads,
+            "units": imus,
         }
 
     def label(self, impact_s: float | None = None) -> dict[str, Any]:
@@ -431,10 +537,12 @@ class Flight:
             "outputs": self._outputs_label,
             "motors": self.motors_label(),
             "battery": {
-                "soc_range": list(self.config.motor.battery_soc_range),
-                "resistance_range_ohm": list(self.config.motor.battery_resistance_range_ohm),
+                "soc_range": list(self.motor_config.battery_soc_range),
+                "resistance_range_ohm": list(self.motor_config.battery_resistance_range_ohm),
                 **self.battery.as_dict(),
             },
+            "vehicle": {**self.vehicle.as_dict(), "derived": self.model.as_dict()},
+            "imu": self.imu_label(),
             "stats": self.stats.as_dict(),
             "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
         }

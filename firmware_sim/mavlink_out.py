@@ -380,20 +380,31 @@ class Streamer:
                 for buf in bufs:
                     sink(t_usec, buf)
 
-    def send_imu(self, t_usec: int, imu0: ImuSample, imu1: ImuSample) -> None:
-        """Emit whichever IMU messages are due, from IMU 0 (and IMU 1 as SCALED_IMU2)."""
+    def skip_imu(self, t_usec: int) -> None:
+        """Book the IMU messages due now without sending them (a sample the logger dropped)."""
+        for msg_id in self._imu_on:
+            self.due(msg_id, t_usec)
+        self._refresh_imu()
+
+    def send_imu(
+        self, t_usec: int, imu0: ImuSample, imu1: ImuSample, stamp_usec: int | None = None
+    ) -> None:
+        """Emit whichever IMU messages are due, from IMU 0 (and IMU 1 as SCALED_IMU2).
+        ``stamp_usec`` is the time the messages carry (a jittered stamp), ``t_usec`` when they
+        are due and sent."""
         m = self._m
         fr = self.framer.frame
         counts = self.counts
         bufs = []
         a, g, b = imu0.accel_mss, imu0.gyro_rads, imu0.mag_gauss
-        boot_ms = t_usec // 1000
+        stamp = t_usec if stamp_usec is None else stamp_usec
+        boot_ms = stamp // 1000
         temp_cdeg = round(imu0.temperature_degc * 100)
         raw, scaled = self.due(RAW_IMU, t_usec), self.due(SCALED_IMU, t_usec)
         if raw or scaled:
             ints = _imu_ints(imu0)
             if raw:
-                bufs.append(fr(m.MAVLink_raw_imu_message, t_usec, *ints, 0, temp_cdeg))
+                bufs.append(fr(m.MAVLink_raw_imu_message, stamp, *ints, 0, temp_cdeg))
                 counts[RAW_IMU] += 1
             if scaled:
                 bufs.append(fr(m.MAVLink_scaled_imu_message, boot_ms, *ints, temp_cdeg))
@@ -402,7 +413,7 @@ class Streamer:
             bufs.append(
                 fr(
                     m.MAVLink_highres_imu_message,
-                    t_usec,
+                    stamp,
                     a[0],
                     a[1],
                     a[2],

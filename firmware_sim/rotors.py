@@ -118,9 +118,15 @@ class Rotors:
     """
 
     def __init__(
-        self, geometry: RotorGeometry, params: RotorParams, motors: MotorSet | None = None
+        self,
+        geometry: RotorGeometry,
+        params: RotorParams,
+        motors: MotorSet | None = None,
+        nominal_mass_kg: float = 1.4,
+        hub_height_m: float = HUB_HEIGHT_M,
     ) -> None:
         self.geometry = geometry
+        self.hub_height_m = hub_height_m
         self.params = params
         self.motors = motors or MotorSet()
         p = params
@@ -151,7 +157,7 @@ class Rotors:
         self._thr_a = p.resistance_ohm * self.cp0 * self._kq_w2 / self._ke * inv_k / vmax
         self._thr_b = self._ke * math.sqrt(inv_k) / vmax
         self._thr_c = p.resistance_ohm * p.no_load_current_a / vmax
-        self.hover_speed_rads = self.speed_for_thrust(1.4 * 9.80665 / 4.0)
+        self.hover_speed_rads = self.speed_for_thrust(nominal_mass_kg * 9.80665 / 4.0)
 
     # --- steady-state relations, used by the controller's thrust-to-throttle map --------------
     def speed_for_thrust(self, thrust_n: float) -> float:
@@ -276,8 +282,9 @@ class Rotors:
         fx = -drag_gain * u
         fy = -drag_gain * v
         # moment of the drag at z = -HUB_HEIGHT: r x F = (-h) z-hat x (fx, fy, 0) = (h*fy, -h*fx, 0)
-        mx += HUB_HEIGHT_M * fy
-        my -= HUB_HEIGHT_M * fx
+        hub_h = self.hub_height_m
+        mx += hub_h * fy
+        my -= hub_h * fx
         # gyroscopic moment of the spinning rotors: -omega x H, with H = (0, 0, h_rotor)
         p_rate, q_rate, r_rate = rate_body_rads
         mx -= q_rate * h_rotor
