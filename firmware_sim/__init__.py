@@ -1,4 +1,5 @@
-"""firmware_sim: a JSBSim-driven F450 quadcopter with its own flight controller, IMU model,
-propeller-loss faults and MAVLink 2 output, for training, testing and demonstrating fdid."""
+"""firmware_sim: JSBSim-driven quad-X vehicles (the F450 and a seeded family of others) with their
+own flight controller, IMU model, propeller-loss faults and MAVLink 2 output, for training,
+testing and demonstrating fdid."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
