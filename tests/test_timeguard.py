@@ -140,6 +140,60 @@ def test_stray_frames_do_not_blind_the_daemon(tmp_path: Path):
     first_clean = next(e for e in clean if e["event"] == "fault")
     assert faults[0]["time_usec"] == first_clean["time_usec"]  # not a window later
     assert r1.service.pipeline.stats["windows"] == r0.service.pipeline.stats["windows"]
-    said = [e for e in got if e["event"] == "stream"]
-    assert [e["detail"] for e in said] == [{"status": "clock", "reason": tg.OUTLIERS}]
-    assert r1.service.time_guard.counts[tg.OUTLIERS] == n
+    assert r1.service.counts["imu"] > 0.95 * r0.service.counts["imu"]
+    # the strays have a MAVLink sequence of their own: another sender (fdid.daemon.seqlanes),
+    # said once; one that slips through is a time outlier (fdid.timeguard)
+    said = [e["detail"] for e in got if e["event"] == "stream"]
+    conflict = {"status": "conflict", "reason": "two senders claim system 1 component 1"}
+    assert said.count(conflict) == 1  # the first strays pass to the time check, said once too
+    assert all(d in (conflict, {"status": "clock", "reason": tg.OUTLIERS}) for d in said)
+    svc = r1.service
+    caught = svc.counts["frames_other_sender"] + svc.counts["frames_ambiguous"]
+    assert caught + svc.time_guard.counts[tg.OUTLIERS] >= n
+
+
+def _with_impostor(src: Path, dst: Path, offset_usec: int) -> int:
+    """The golden flight with an impostor from 1 s on: HIGHRES_IMU with the vehicle's ids and
+    its own MAVLink sequence, one after each real one, stamped ``offset_usec`` later, rotating
+    violently. Returns how many it sent."""
+    from fdid.daemon.testing import VehiclePacker as Packer
+
+    data = src.read_bytes()
+    fake = Packer(1, 1)
+    m = fake.m
+    out = bytearray()
+    n, t_start = 0, None
+    for mid, start, end in scan_frames(data):
+        (stamp,) = struct.unpack_from(">Q", data, start - 8)
+        out += data[start - 8 : end]
+        t_start = stamp if t_start is None else t_start
+        if mid == 105 and stamp - t_start > 1_000_000:
+            (t_usec,) = struct.unpack_from("<Q", data, start + 10)
+            msg = m.MAVLink_highres_imu_message(
+                t_usec + offset_usec, 0.0, 0.0, -9.8, 6.0, -6.0, 3.0, 0.2, 0.0, 0.4,
+                1000.0, 0.0, 0.0, 25.0, 0x1FFF, 0,
+            )  # fmt: skip
+            out += struct.pack(">Q", stamp) + fake.pack(msg)
+            n += 1
+    dst.write_bytes(bytes(out))
+    return n
+
+
+@pytest.mark.skipif(not (REPO / "models" / "manifest.json").is_file(), reason="no shipped bundle")
+@pytest.mark.parametrize("offset_usec", [5_000, 2_500])
+def test_an_impostor_is_said_once_and_neither_alarms_nor_hides_the_fault(
+    tmp_path: Path, offset_usec: int
+):
+    clean, _ = _replay(GOLDEN)
+    n = _with_impostor(GOLDEN, tmp_path / "impostor.tlog", offset_usec)
+    assert n > 200
+    got, r = _replay(tmp_path / "impostor.tlog")
+    alerts = [e for e in got if e["event"] in ("anomaly", "fault")]
+    want = [e for e in clean if e["event"] in ("anomaly", "fault")]
+    assert [(e["event"], e["time_usec"], e["motors"]) for e in alerts] == [
+        (e["event"], e["time_usec"], e["motors"]) for e in want
+    ]
+    said = [e["detail"] for e in got if e["event"] == "stream"]
+    assert said == [{"status": "conflict", "reason": "two senders claim system 1 component 1"}]
+    svc = r.service
+    assert svc.counts["frames_other_sender"] + svc.counts["frames_ambiguous"] >= n - 5

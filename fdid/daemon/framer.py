@@ -14,6 +14,7 @@ magic byte after its first): nothing in it is used and nothing behind it can be 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -81,6 +82,9 @@ class FrameScanner:
         self.stats = FramerStats()
         # the ids the caller acts on; None: all (every frame is CRC-checked and returned)
         self.used_ids: frozenset[int] | None = None
+        # told (system id, component id, sequence) of each frame counted unchecked, so that a
+        # caller following a sender's sequence sees all of its frames
+        self.on_unchecked: Callable[[int, int, int], None] | None = None
 
     def reset(self) -> None:
         """Forget a partial frame (after the link was reopened)."""
@@ -195,6 +199,11 @@ class FrameScanner:
         if used is not None and msg_id not in used and self._magic.search(data, 1) is None:
             st.unchecked += 1
             st.mavlink1 += v1
+            if self.on_unchecked is not None:
+                if v1:
+                    self.on_unchecked(data[3], data[4], data[2])
+                else:
+                    self.on_unchecked(data[5], data[6], data[4])
             return []
         if self._crc(data[1:crc_end] + bytes((extra,))) != data[crc_end] | (data[crc_end + 1] << 8):
             return None

@@ -74,6 +74,10 @@ def statustext(event: Event) -> tuple[int, str]:
             severity, text = WARNING, "IMU STREAM LOST, NOT MONITORING"
         elif status == "resumed":
             severity, text = INFO, f"IMU {_hz(d.get('rate_hz'))}Hz OK, MONITORING"
+        elif status == "conflict":
+            severity, text = CRITICAL, "TWO SENDERS CLAIM THE VEHICLE"
+        elif status == "clock":
+            severity, text = NOTICE, f"IMU TIME {str(d.get('reason', '?')).upper()}"
         elif status == "source_changed":
             severity, text = WARNING, f"{d.get('from')} BAD, USING {d.get('source')}"
         else:

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 from fdid import dialect
 from fdid import timeguard as tg
+from fdid.daemon import seqlanes as sl
 from fdid.daemon import vehicle as vmod
 from fdid.daemon.alertlog import AlertLog
 from fdid.daemon.config import DaemonConfig
@@ -184,6 +185,10 @@ class Service:
         self._last_withheld = ""
         self._now = 0.0  # the time of the input being handled
         self.time_guard: tg.TimeGuard[ImuSample] = tg.TimeGuard()
+        self.lanes = sl.SeqLanes()
+        self.scanner.on_unchecked = self._unchecked_seq
+        self._held_frames: list[tuple[Frame, float]] = []  # while a lane is in doubt
+        self._conflict_said = False
         self._time_said: set[str] = set()
         self.state = State.WAITING_LINK if link is not None else State.WAITING_VEHICLE
         self.last_time_usec = 0
@@ -215,10 +220,24 @@ class Service:
 
     def handle_frame(self, f: Frame, now: float) -> None:
         self._now = now
-        mid = f.msg_id
         if f.mavlink1 and not self.accept_mavlink1:
             self.counts["mavlink1_dropped"] += 1
             return
+        v = self.tracker.vehicle
+        if v is not None and f.system_id == v.system_id and f.component_id == v.component_id:
+            lane = self.lanes.frame(
+                f.data[2] if f.mavlink1 else f.data[4], f.msg_id in self._imu_ids
+            )
+            if lane != sl.MAIN and not self._on_lane(lane, f, now):
+                return
+            if self._held_frames and lane == sl.MAIN:  # the held ones were another sender's
+                self.counts["frames_other_sender"] += len(self._held_frames)
+                self._held_frames.clear()
+        self._dispatch(f, now)
+
+    def _dispatch(self, f: Frame, now: float) -> None:
+        """One frame, to what acts on its message."""
+        mid = f.msg_id
         if mid == self._imu_id:
             v = self.tracker.vehicle
             if v is None:
@@ -438,6 +457,56 @@ class Service:
                 self._alert_open = False
             elif self.cfg.alert_only_airborne:
                 log.info("vehicle on the ground or disarmed: alerts are held")
+
+    def _unchecked_seq(self, system_id: int, component_id: int, seq: int) -> None:
+        """A frame the scanner skipped (an id the daemon does not use): its number still moves
+        the vehicle's sequence lanes."""
+        v = self.tracker.vehicle
+        if v is not None and system_id == v.system_id and component_id == v.component_id:
+            lane = self.lanes.frame(seq)
+            if lane == sl.SWITCHED and self._held_frames:
+                held, self._held_frames = self._held_frames, []
+                for hf, t in held:
+                    self._dispatch(hf, t)
+            elif lane == sl.MAIN and self._held_frames:
+                self.counts["frames_other_sender"] += len(self._held_frames)
+                self._held_frames.clear()
+
+    def _on_lane(self, lane: str, f: Frame, now: float) -> bool:
+        """A frame of the vehicle's ids that is not the next of its sequence: True to use it
+        now. Frames held while it is not known whose they are go through first on a switch."""
+        if lane == sl.HOLD:
+            self._held_frames.append((f, now))
+            return False
+        if lane == sl.SWITCHED:
+            log.info(
+                "vehicle %d's MAVLink sequence went on from another number (a restart, a "
+                "change in what it sends): following it",
+                self.tracker.vehicle.system_id if self.tracker.vehicle else 0,
+            )
+            held, self._held_frames = self._held_frames, []
+            for hf, t in held:
+                self._dispatch(hf, t)
+            return True
+        if lane == sl.DUPLICATE:
+            self.counts["frame_duplicates"] += 1
+            return False
+        if lane == sl.AMBIGUOUS:
+            self.counts["frames_ambiguous"] += 1
+            return False
+        self.counts["frames_other_sender"] += 1
+        if self.lanes.conflict and not self._conflict_said:
+            self._conflict_said = True
+            v = self.tracker.vehicle
+            who = f"system {v.system_id} component {v.component_id}" if v else "?"
+            log.error(
+                "two senders claim %s (their MAVLink sequences interleave): the frames of the "
+                "one that came later are ignored; require signing to shut it out",
+                who,
+            )
+            detail = {"status": "conflict", "reason": f"two senders claim {who}"}
+            self.emit(Event("stream", self.last_time_usec, detail=detail))
+        return False
 
     def _on_refusal_text(self, msg: Any) -> None:
         """The vehicle's STATUSTEXT right after it refused a rate: its reason, logged once (e.g.
@@ -759,6 +828,8 @@ class Service:
         out["junk_bytes"] = st.junk_bytes
         for k in BAD_COUNTERS[5:]:
             out[k] = self.counts[k]
+        out["frames_other_sender"] = self.counts["frames_other_sender"]
+        out["frame_duplicates"] = self.counts["frame_duplicates"]
         g = self.time_guard.counts
         out["imu_time_duplicate"] = g[tg.DUPLICATE]
         out["imu_time_late"] = g[tg.LATE]
