@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("fdid.learn.cli_train", "train the detector and the classifier on campaigns"),
     "export": ("fdid.learn.cli_export", "export a trained checkpoint as an ONNX model bundle"),
     "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
+    "signing": (
+        "fdid.daemon.cli_signing",
+        "make a MAVLink 2 signing key and give it to the autopilot",
+    ),
     "gate": (
         "fdid.evaluation.cli_gate",
         "choose a bundle's model gate (no model on calm windows) on its training campaigns",

@@ -95,6 +95,14 @@ udp_rcvbuf_bytes: 4194304
 # many; the one heard from longest ago is dropped first.
 max_peers: 8
 
+# MAVLink 2 signing (docs/daemon.md): with a key, what fdid sends is signed and signed frames
+# are checked; require: true drops unsigned and badly signed frames. Make a key with
+# "fdid signing keygen FILE" and give it to the autopilot with "fdid signing send-key FILE".
+signing:
+  key_file: null
+  require: false
+  link_id: 1
+
 # Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
 # and logged at most this often, in seconds.
 stats_log_s: 10.0

@@ -91,7 +91,9 @@ def test_example_config_is_valid_and_documents_every_key(repo_root: Path):
     assert cfg.connect and cfg.alert_log == "/var/lib/fdid/alerts.jsonl"
     text = example.read_text()
     for f in dataclasses.fields(DaemonConfig):
-        assert f"{f.name}:" in text, f"systemd/fdid.yaml does not document {f.name}"
+        name = f.name.removeprefix("signing_")  # nested under "signing:" in the file
+        assert f"{name}:" in text, f"systemd/fdid.yaml does not document {f.name}"
+    assert cfg.signing_key_file is None and cfg.signing_link_id == 1
 
 
 def test_cli_flags_override(tmp_path: Path):

@@ -49,6 +49,10 @@ class DaemonConfig:
     reconnect_max_s: float = 30.0  # longest back-off
     udp_rcvbuf_bytes: int = 4 * 1024 * 1024  # socket receive buffer (absorbs bursts and floods)
     max_peers: int = 8  # udpin: senders of a valid frame replied to (the least recent dropped)
+    # MAVLink 2 signing (YAML: a ``signing:`` mapping with key_file, require, link_id)
+    signing_key_file: str | None = None  # 32 bytes or 64 hex digits, readable by its owner only
+    signing_require: bool = False  # drop unsigned and badly signed frames
+    signing_link_id: int = 1  # the link id of what we sign
     stats_log_s: float = 10.0  # bad-input counters are logged at most this often
 
     def validate(self) -> DaemonConfig:
@@ -60,6 +64,10 @@ class DaemonConfig:
             raise ConfigError(
                 f"imu_source: {self.imu_source!r} is not one of auto, {', '.join(IMU_SOURCES)}"
             )
+        if self.signing_require and not self.signing_key_file:
+            raise ConfigError("signing.require: needs signing.key_file")
+        if not 0 <= self.signing_link_id <= 255:
+            raise ConfigError(f"signing.link_id: {self.signing_link_id} is not in 0..255")
         if self.max_peers < 1:
             raise ConfigError(f"max_peers: {self.max_peers} must be at least 1")
         if self.ort_threads < 1:
@@ -149,6 +157,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "reconnect_max_s": ("float",),
     "udp_rcvbuf_bytes": ("int",),
     "max_peers": ("int",),
+    "signing_key_file": ("str", "none"),
+    "signing_require": ("bool",),
+    "signing_link_id": ("int",),
     "stats_log_s": ("float",),
 }
 _WORDS = {
@@ -190,12 +201,28 @@ def from_mapping(data: dict[str, Any], base: DaemonConfig | None = None) -> Daem
     """``base`` (default: the defaults) with the keys of ``data`` set; dashes may stand for
     underscores. Does not validate across keys (see :meth:`DaemonConfig.validate`)."""
     values = dataclasses.asdict(base or DaemonConfig())
-    for raw_key, value in data.items():
+    for raw_key, value in _flatten(data).items():
         key = str(raw_key).replace("-", "_")
         if key not in _KINDS:
             raise ConfigError(f"{raw_key}: unknown key (known: {', '.join(_KINDS)})")
         values[key] = _coerce(key, value)
     return DaemonConfig(**values)
+
+
+def _flatten(data: dict[str, Any]) -> dict[str, Any]:
+    """``signing: {key_file: F, require: true}`` → ``signing_key_file``, ``signing_require``."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if str(key) == "signing":
+            if not isinstance(value, dict):
+                raise ConfigError(
+                    f"signing: expected a mapping (key_file, require, link_id), got {value!r}"
+                )
+            for sub, v in value.items():
+                out[f"signing_{str(sub).replace('-', '_')}"] = v
+        else:
+            out[key] = value
+    return out
 
 
 def load_file(path: str | Path) -> DaemonConfig:

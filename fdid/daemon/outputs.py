@@ -108,10 +108,19 @@ class Outputs:
         self._m = dialect.module()
         self.event_seq = 0
         self.sent = 0
+        # signing (fdid.daemon.signing.sign_outgoing): the clock its timestamps keep up with
+        self.signing_clock: Callable[[], int] | None = None
+
+    def _pack(self, msg: Any) -> bytes:
+        mav = self.mav
+        if self.signing_clock is not None and mav.signing.sign_outgoing:
+            mav.signing.timestamp = max(mav.signing.timestamp, self.signing_clock())
+        buf = bytes(msg.pack(mav))
+        mav.seq = (mav.seq + 1) & 0xFF
+        return buf
 
     def _send(self, msg: Any) -> None:
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        buf = self._pack(msg)
         for sink in self.sinks:
             sink(buf)
         self.sent += 1
@@ -155,15 +164,11 @@ class Outputs:
         """A packed COMMAND_LONG (for the input link only; not written to the sinks)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         msg = self._m.MAVLink_command_long_message(target[0], target[1], command, 0, *p)
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return buf
+        return self._pack(msg)
 
     def request_data_stream(self, target: tuple[int, int], stream_id: int, rate_hz: int) -> bytes:
         """A packed REQUEST_DATA_STREAM (older ArduPilot), for the input link only."""
         msg = self._m.MAVLink_request_data_stream_message(
             target[0], target[1], stream_id, rate_hz, 1
         )
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return buf
+        return self._pack(msg)

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 from fdid import dialect
 from fdid import timeguard as tg
 from fdid.daemon import seqlanes as sl
+from fdid.daemon import signing as sg
 from fdid.daemon import vehicle as vmod
 from fdid.daemon.alertlog import AlertLog
 from fdid.daemon.config import DaemonConfig
@@ -185,6 +186,13 @@ class Service:
         self._last_withheld = ""
         self._now = 0.0  # the time of the input being handled
         self.time_guard: tg.TimeGuard[ImuSample] = tg.TimeGuard()
+        self.signer: sg.SignatureCheck | None = None
+        if cfg.signing_key_file:
+            key = sg.load_key(cfg.signing_key_file)
+            stamp = sg.timestamp_now(wall_clock())
+            self.signer = sg.SignatureCheck(key, cfg.signing_require, stamp)
+            sg.sign_outgoing(self.outputs.mav, key, cfg.signing_link_id, stamp)
+            self.outputs.signing_clock = lambda: sg.timestamp_now(self.wall_clock())
         self.lanes = sl.SeqLanes()
         self.scanner.on_unchecked = self._unchecked_seq
         self._held_frames: list[tuple[Frame, float]] = []  # while a lane is in doubt
@@ -220,6 +228,12 @@ class Service:
 
     def handle_frame(self, f: Frame, now: float) -> None:
         self._now = now
+        if self.signer is not None:
+            why = self.signer.check(f.data, f.mavlink1)
+            if why is not None:
+                self.counts[why] += 1
+                self._first_bad_note(why, f"message id {f.msg_id} from system {f.system_id}")
+                return
         if f.mavlink1 and not self.accept_mavlink1:
             self.counts["mavlink1_dropped"] += 1
             return
@@ -461,6 +475,8 @@ class Service:
     def _unchecked_seq(self, system_id: int, component_id: int, seq: int) -> None:
         """A frame the scanner skipped (an id the daemon does not use): its number still moves
         the vehicle's sequence lanes."""
+        if self.signer is not None and self.signer.require:
+            return  # not checked, so not believed: with signing, sequences do not matter
         v = self.tracker.vehicle
         if v is not None and system_id == v.system_id and component_id == v.component_id:
             lane = self.lanes.frame(seq)
@@ -787,6 +803,8 @@ class Service:
             log.info("no COMMAND_ACK for the rate request: trying REQUEST_DATA_STREAM")
             self._pending_ack = None
             self._request_data_stream()
+        if self.signer is not None:
+            self.signer.tick(sg.timestamp_now(self.wall_clock()))
         self._log_bad(now)
         self._update_state(now)
         self.notifier.watchdog(now)
@@ -827,6 +845,8 @@ class Service:
         out = {k: getattr(st, k) for k in ("bad_crc", "unknown_id", "bad_header", "truncated")}
         out["junk_bytes"] = st.junk_bytes
         for k in BAD_COUNTERS[5:]:
+            out[k] = self.counts[k]
+        for k in (sg.UNSIGNED, sg.BAD_SIGNATURE, sg.REPLAYED, sg.STALE):
             out[k] = self.counts[k]
         out["frames_other_sender"] = self.counts["frames_other_sender"]
         out["frame_duplicates"] = self.counts["frame_duplicates"]

@@ -43,10 +43,21 @@ class FakePipeline:
 class VehiclePacker:
     """Packs what an autopilot sends (MAVLink 2 unless ``mavlink1``), for tests."""
 
-    def __init__(self, system_id: int = 1, component_id: int = 1) -> None:
+    def __init__(
+        self,
+        system_id: int = 1,
+        component_id: int = 1,
+        signing_key: bytes | None = None,
+        signing_stamp: int = 0,
+    ) -> None:
         self.mav = dialect.new_mavlink(system_id, component_id)
         self.m = dialect.module()
         self.sent: deque[bytes] = deque()
+        if signing_key is not None:  # MAVLink 2 frames signed from here on
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = signing_stamp
+            self.mav.signing.sign_outgoing = True
 
     def pack(self, msg: Any, mavlink1: bool = False) -> bytes:
         buf = bytes(msg.pack(self.mav, force_mavlink1=mavlink1))
@@ -97,3 +108,23 @@ def decode_all(chunks: list[bytes]) -> list[Any]:
     for c in chunks:
         out.extend(mav.parse_buffer(c) or [])
     return [m for m in out if m.get_type() != "BAD_DATA"]
+
+
+def sign_frame(frame: bytes, key: bytes, stamp: int, link_id: int = 0) -> bytes:
+    """A MAVLink 2 frame (unsigned) signed with ``key`` at ``stamp``: the signed flag set, its
+    CRC computed again, the 13-byte signature appended (to sign recorded flights for tests)."""
+    import hashlib
+    import struct
+
+    import fastcrc
+
+    from fdid.daemon.framer import crc_extras
+
+    if frame[0] != 0xFD or frame[2] & 0x01:
+        raise ValueError("not an unsigned MAVLink 2 frame")
+    msg_id = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    body = bytearray(frame[:-2])
+    body[2] |= 0x01
+    crc = fastcrc.crc16.mcrf4xx(bytes(body[1:]) + bytes((crc_extras()[msg_id],)))
+    out = bytes(body) + struct.pack("<H", crc) + struct.pack("<BQ", link_id, stamp)[:7]
+    return out + hashlib.sha256(key + out).digest()[:6]
