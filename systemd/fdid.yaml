@@ -106,3 +106,7 @@ signing:
 # Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
 # and logged at most this often, in seconds.
 stats_log_s: 10.0
+
+# The daemon's log lines a second (beyond a burst of 50); the rest are dropped and their number
+# said in the next line. Errors always pass. 0: no bound.
+log_lines_per_s: 20.0

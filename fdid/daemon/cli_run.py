@@ -165,4 +165,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if not cfg.connect:
         raise ConfigError("connect: give --connect URL or 'connect:' in the config")
+    if cfg.log_lines_per_s > 0:
+        from fdid.daemon.lograte import install
+
+        install(cfg.log_lines_per_s)
     return serve(cfg, load_pipeline(cfg))

@@ -54,6 +54,7 @@ class DaemonConfig:
     signing_require: bool = False  # drop unsigned and badly signed frames
     signing_link_id: int = 1  # the link id of what we sign
     stats_log_s: float = 10.0  # bad-input counters are logged at most this often
+    log_lines_per_s: float = 20.0  # the daemon's log lines a second, beyond a burst; 0: no bound
 
     def validate(self) -> DaemonConfig:
         """Check values across keys; returns self."""
@@ -77,7 +78,13 @@ class DaemonConfig:
                 raise ConfigError(f"min_imu_rate_hz: {self.min_imu_rate_hz!r} is not auto or Hz")
         elif self.min_imu_rate_hz < 0:
             raise ConfigError("min_imu_rate_hz: must not be negative")
-        for key in ("heartbeat_hz", "rate_grace_s", "reconnect_min_s", "stats_log_s"):
+        for key in (
+            "heartbeat_hz",
+            "rate_grace_s",
+            "reconnect_min_s",
+            "stats_log_s",
+            "log_lines_per_s",
+        ):
             if getattr(self, key) < 0:
                 raise ConfigError(f"{key}: must not be negative")
         for key in (
@@ -161,6 +168,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "signing_require": ("bool",),
     "signing_link_id": ("int",),
     "stats_log_s": ("float",),
+    "log_lines_per_s": ("float",),
 }
 _WORDS = {
     "str": "a string",
