@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup bytecode test test-fast lint format demo bench models evaluate clean
+.PHONY: setup bytecode test test-fast lint format demo bench chaos models evaluate clean
 
 setup: $(STAMP)
 
@@ -40,6 +40,12 @@ demo: bytecode
 # everything in build/bench.json
 bench: bytecode
 	$(BIN)/python -m fdid.bench --out build/bench.json
+
+# The chaos bench of issue 18 (docs/daemon.md, "Chaos bench"): each disturbance against a real
+# fdid run with a fault flight, one row at a time, about 3 minutes; the table on stdout, everything
+# in build/chaos.json. CHAOS_ARGS=--quick for a subset, CHAOS_ARGS="--soak 3600" for the soak.
+chaos: bytecode
+	$(BIN)/python -m fdid.bench.chaos --out build/chaos.json $(CHAOS_ARGS)
 
 # The shipped bundle in models/: the default campaign, the default recipe, export, the classifier
 # gate (see models/README.md). Campaigns are resumable; each step can be re-run on its own.
