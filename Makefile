@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup bytecode test test-fast lint format demo bench chaos models evaluate clean
+.PHONY: setup bytecode test test-fast lint format demo demo-ardupilot bench chaos models evaluate clean
 
 setup: $(STAMP)
 
@@ -35,6 +35,11 @@ format: setup
 
 demo: bytecode
 	$(BIN)/firmware-sim demo
+
+# The same story with ArduPilot's own firmware as the vehicle (ArduCopter SITL from
+# ../shared/tools/ardupilot-sitl): fdid on its SERIAL1, a ground station on SERIAL0; about a minute
+demo-ardupilot: bytecode
+	$(BIN)/python -m fdid.bench.sitl fly --motor $$(shuf -i 1-4 -n 1)
 
 # The daemon's numbers end to end (docs/demo_bench.md): about 7 minutes; the table on stdout,
 # everything in build/bench.json

@@ -62,6 +62,9 @@ heartbeat_hz: 1.0
 # Which MAVLink messages carry events.
 statustext: true
 fdid_fault: true
+# FDID_FAULT again inside a TUNNEL message (payload type 0xFD1D): ArduPilot drops message ids it
+# does not know, but routes TUNNEL to the ground station (fdid.dialect.fault_from_tunnel decodes it).
+fdid_fault_tunnel: true
 
 # Ask the vehicle for the model's IMU rate (MAV_CMD_SET_MESSAGE_INTERVAL, then
 # REQUEST_DATA_STREAM if that is refused or unanswered) when the stream is slower.

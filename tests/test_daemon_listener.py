@@ -21,12 +21,12 @@ def test_listener_shows_fdid_messages_only():
 
     def gcs() -> None:
         started.set()
-        got.extend(m for _, m in listen(f"udpin:127.0.0.1:{port}", seconds=2.0))
+        got.extend(m for _, m in listen(f"udpin:127.0.0.1:{port}", seconds=3.0))
 
     thread = threading.Thread(target=gcs)
     thread.start()
     started.wait()
-    time.sleep(0.3)
+    time.sleep(1.0)  # the listener binds its port (slower under load)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         out = Outputs(dialect.new_mavlink(1, 191), [lambda b: sock.sendto(b, ("127.0.0.1", port))])
@@ -38,7 +38,7 @@ def test_listener_shows_fdid_messages_only():
         sock.close()
     thread.join(5)
     kinds = [m.get_type() for m in got]
-    assert kinds == ["HEARTBEAT", "STATUSTEXT", "FDID_FAULT"]
+    assert kinds == ["HEARTBEAT", "STATUSTEXT", "FDID_FAULT"]  # its TUNNEL copy shown once
     assert got[1].text == "FDID: PARTIAL LOSS M4 (RR) 50%"
     d = fault_dict(got[2])
     assert d["event"] == "fault" and d["kind"] == "partial" and d["motors"] == [4]

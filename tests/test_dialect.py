@@ -111,3 +111,26 @@ def test_dialect_needs_no_environment():
     """The generated module is MAVLink 2 whatever MAVLINK20 says."""
     assert dialect.module().WIRE_PROTOCOL_VERSION == "2.0"
     assert os.environ.get("MAVLINK20") in (None, "1")
+
+
+def test_fdid_fault_travels_in_a_tunnel():
+    """ArduPilot drops message ids it does not know but routes TUNNEL: the daemon sends its
+    FDID_FAULT in one too, and fault_from_tunnel gives the same message back."""
+    from fdid import dialect
+
+    m = dialect.module()
+    mav = dialect.new_mavlink(1, 191)
+    fault = m.MAVLink_fdid_fault_message(123, 100, 9.5, 3.0, 0.875, 200.0, 7, 1, 2, 1, 0b101)
+    tunnel = dialect.new_mavlink().decode(bytearray(dialect.fault_tunnel(fault, mav).pack(mav)))
+    assert tunnel.get_type() == "TUNNEL" and tunnel.payload_type == dialect.TUNNEL_PAYLOAD_TYPE
+    assert tunnel.target_system == 0  # a broadcast: routed to every link
+    back = dialect.fault_from_tunnel(tunnel)
+    assert back.get_type() == "FDID_FAULT" and (back.get_srcSystem(), back.get_srcComponent()) == (
+        1,
+        191,
+    )
+    for f in ("time_usec", "onset_time_usec", "score", "threshold", "confidence", "imu_rate",
+              "event_seq", "target_system", "event", "kind", "motors"):  # fmt: skip
+        assert getattr(back, f) == getattr(fault, f)
+    other = m.MAVLink_tunnel_message(0, 0, 5, 3, [1, 2, 3] + [0] * 125)
+    assert dialect.fault_from_tunnel(other) is None

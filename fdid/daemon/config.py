@@ -37,6 +37,7 @@ class DaemonConfig:
     own_component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER
     heartbeat_hz: float = 1.0  # our own HEARTBEAT; 0: none
     statustext: bool = True  # send STATUSTEXT for events
+    fdid_fault_tunnel: bool = True  # ... and FDID_FAULT again in a TUNNEL, which autopilots route
     fdid_fault: bool = True  # send FDID_FAULT for events
     request_rate: bool = True  # ask for the model's IMU rate with SET_MESSAGE_INTERVAL
     min_imu_rate_hz: float | str = AUTO  # slower is "too slow"; auto: 0.9 × the model's rate
@@ -153,6 +154,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "heartbeat_hz": ("float",),
     "statustext": ("bool",),
     "fdid_fault": ("bool",),
+    "fdid_fault_tunnel": ("bool",),
     "request_rate": ("bool",),
     "min_imu_rate_hz": ("float", "auto"),
     "rate_window_s": ("float",),

@@ -7,6 +7,7 @@ STATUSTEXT from an fdid, every FDID_FAULT, and the first HEARTBEAT of each onboa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -17,7 +18,7 @@ from typing import Any
 from fdid import dialect
 from fdid.mav import mavutil
 
-WANTED = ["STATUSTEXT", "FDID_FAULT", "HEARTBEAT"]
+WANTED = ["STATUSTEXT", "FDID_FAULT", "HEARTBEAT", "TUNNEL"]
 
 
 def fault_dict(msg: Any) -> dict[str, Any]:
@@ -49,16 +50,35 @@ def fault_dict(msg: Any) -> dict[str, Any]:
 def listen(
     url: str, seconds: float | None = None, clock: Callable[[], float] = time.monotonic
 ) -> Iterator[tuple[float, Any]]:
-    """(receive time, message) for the messages a ground station would show of an fdid."""
-    conn = dialect.attach(mavutil().mavlink_connection(url))
+    """(receive time, message) for the messages a ground station would show of an fdid: its
+    STATUSTEXT, its first HEARTBEAT, and each FDID_FAULT once (directly, or carried in a TUNNEL
+    through an autopilot that does not know the dialect). It sends a HEARTBEAT of its own every
+    second, as ground stations do: ArduPilot routes to a link only once it has heard from it."""
+    conn = dialect.attach(
+        mavutil().mavlink_connection(url, source_system=255, source_component=190)
+    )
     seen_controllers: set[tuple[int, int]] = set()
+    seen_events: set[tuple[int, int, int]] = set()
+    next_heartbeat = 0.0
     end = None if seconds is None else clock() + seconds
     try:
         while end is None or clock() < end:
+            if clock() >= next_heartbeat:
+                next_heartbeat = clock() + 1.0
+                _heartbeat(conn)
             msg = conn.recv_match(type=WANTED, blocking=True, timeout=0.2)
             if msg is None:
                 continue
+            if msg.get_type() == "TUNNEL":
+                msg = dialect.fault_from_tunnel(msg)
+                if msg is None:
+                    continue
             ids = (msg.get_srcSystem(), msg.get_srcComponent())
+            if msg.get_type() == "FDID_FAULT":
+                key = (*ids, msg.event_seq)
+                if key in seen_events:  # the same event over another path
+                    continue
+                seen_events.add(key)
             if msg.get_type() == "HEARTBEAT":
                 if msg.type != 18 or ids in seen_controllers:  # MAV_TYPE_ONBOARD_CONTROLLER
                     continue
@@ -68,6 +88,13 @@ def listen(
             yield time.time(), msg
     finally:
         conn.close()
+
+
+def _heartbeat(conn: Any) -> None:
+    """A ground station's HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID); a link that is not
+    up yet (a udpin: with no peer) is not an error."""
+    with contextlib.suppress(OSError):
+        conn.mav.heartbeat_send(6, 8, 0, 0, 4, 3)
 
 
 def main(argv: list[str] | None = None) -> int:

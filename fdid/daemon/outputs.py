@@ -100,8 +100,10 @@ class Outputs:
         sinks: list[Sink] | None = None,
         send_statustext: bool = True,
         send_fdid_fault: bool = True,
+        send_fault_tunnel: bool = True,
     ) -> None:
         self.mav = mav
+        self.send_fault_tunnel = send_fault_tunnel
         self.sinks: list[Sink] = list(sinks or [])
         self.send_statustext = send_statustext
         self.send_fdid_fault = send_fdid_fault
@@ -136,21 +138,24 @@ class Outputs:
         self._send(self._m.MAVLink_statustext_message(severity, text.encode("ascii")[:50], 0, 0))
 
     def fdid_fault(self, event: Event, target_system: int, imu_rate_hz: float | None) -> None:
-        self._send(
-            self._m.MAVLink_fdid_fault_message(
-                event.time_usec,
-                event.onset_time_usec or 0,
-                _nan(event.score),
-                _nan(event.threshold),
-                _nan(event.confidence),
-                _nan(imu_rate_hz),
-                self.event_seq & 0xFFFF,
-                target_system & 0xFF,
-                EVENT_CODES.get(event.event, 0),
-                KIND_CODES.get(event.kind, 3),
-                sum(1 << (m - 1) for m in event.motors if 1 <= m <= 8),
-            )
+        """FDID_FAULT, and (``send_fault_tunnel``) the same in a TUNNEL, which autopilots that
+        do not know the dialect still route to the ground station."""
+        msg = self._m.MAVLink_fdid_fault_message(
+            event.time_usec,
+            event.onset_time_usec or 0,
+            _nan(event.score),
+            _nan(event.threshold),
+            _nan(event.confidence),
+            _nan(imu_rate_hz),
+            self.event_seq & 0xFFFF,
+            target_system & 0xFF,
+            EVENT_CODES.get(event.event, 0),
+            KIND_CODES.get(event.kind, 3),
+            sum(1 << (m - 1) for m in event.motors if 1 <= m <= 8),
         )
+        self._send(msg)
+        if self.send_fault_tunnel:
+            self._send(dialect.fault_tunnel(msg, self.mav))
 
     def event(self, event: Event, target_system: int = 0, imu_rate_hz: float | None = None) -> None:
         """STATUSTEXT and FDID_FAULT for one event (each where enabled)."""

@@ -171,6 +171,7 @@ class Service:
             sinks,
             send_statustext=cfg.statustext,
             send_fdid_fault=cfg.fdid_fault,
+            send_fault_tunnel=cfg.fdid_fault_tunnel,
         )
         wanted = cfg.system_id if isinstance(cfg.system_id, int) else None
         self.tracker = VehicleTracker(wanted, (own_sys, cfg.own_component_id))
