@@ -92,10 +92,12 @@ class Sitl:
         self.rundir = Path(self._tmp.name)
         self.proc: subprocess.Popen[bytes] | None = None
 
-    def start(self) -> None:
+    def start(self, params: list[str] | None = None) -> None:
+        """Start the binary; ``params``: more "NAME VALUE" lines for its defaults."""
         d = self.sitl_dir
         extra = self.rundir / "fdid.parm"
-        extra.write_text("SIM_ENGINE_FAIL 0\nSIM_ENGINE_MUL 1\nSCHED_LOOP_RATE 400\n")
+        lines = ["SIM_ENGINE_FAIL 0", "SIM_ENGINE_MUL 1", "SCHED_LOOP_RATE 400", *(params or [])]
+        extra.write_text("\n".join(lines) + "\n")
         defaults = ",".join(str(d / n) for n in ("copter.parm", "copter-X.parm")) + f",{extra}"
         cmd = [str(d / "arducopter"), "--model", "x", "--speedup", str(self.speedup),
                f"-I{self.instance}", "-w", "--sim-address=127.0.0.1",
