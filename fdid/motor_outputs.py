@@ -1,0 +1,141 @@
+"""The vehicle's motor outputs beside its IMU: decoded, scaled to 0..1 per motor, and paired with
+IMU samples in vehicle time (issue "Motor outputs"; SPEC.md, "Motor outputs").
+
+``SERVO_OUTPUT_RAW`` (port 0) carries pulse widths in µs with a uint32 ``time_usec`` that wraps
+every 71.6 minutes; ``ACTUATOR_OUTPUT_STATUS`` (PX4) carries its outputs as floats with a uint64
+``time_usec`` (pulse widths in µs for PWM ESCs, as PX4's ``actuator_outputs``). Which output
+drives which motor and the PWM range come from the configuration (default: outputs 1-4 are
+motors 1-4, 1000-2000 µs, as ArduPilot's ``SERVOn_FUNCTION`` 33-36 and PX4's Quad-X). An IMU
+sample is paired with the latest outputs at or before it; outputs older than ``stale_s`` count as
+missing.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from collections import deque
+from dataclasses import dataclass
+
+WRAP_USEC = 1 << 32  # SERVO_OUTPUT_RAW.time_usec is a uint32
+PLAUSIBLE_PWM_US = (500.0, 2500.0)  # beyond these a pulse width is not a motor command
+
+
+class OutputDecodeError(ValueError):
+    """An output message whose motor values are not usable (NaN, out of range, not configured)."""
+
+
+@dataclass(frozen=True, slots=True)
+class OutputSample:
+    """The motor commands at vehicle ``time_usec``, 0 (min) .. 1 (max) per motor 1..n."""
+
+    time_usec: int
+    motors: tuple[float, ...]
+    source: str
+
+
+@dataclass(frozen=True)
+class OutputMap:
+    """Output channel (1-based) of each motor 1..n, and the PWM range of the ESCs."""
+
+    channels: tuple[int, ...] = (1, 2, 3, 4)
+    pwm_min_us: float = 1000.0
+    pwm_max_us: float = 2000.0
+
+    def __post_init__(self) -> None:
+        if not self.pwm_max_us > self.pwm_min_us:
+            raise ValueError("pwm_max_us must be above pwm_min_us")
+        if not self.channels or min(self.channels) < 1:
+            raise ValueError("output channels are numbered from 1")
+
+    def scale(self, pulses_us: list[float] | tuple[float, ...], source: str) -> tuple[float, ...]:
+        """Pulse widths of all outputs → each motor's command in 0..1 (clipped); an
+        OutputDecodeError when a motor's output is missing, NaN or no plausible pulse."""
+        lo, hi = self.pwm_min_us, self.pwm_max_us
+        out = []
+        for ch in self.channels:
+            if ch > len(pulses_us):
+                raise OutputDecodeError(f"{source}: no output {ch}")
+            v = float(pulses_us[ch - 1])
+            if not math.isfinite(v) or not PLAUSIBLE_PWM_US[0] <= v <= PLAUSIBLE_PWM_US[1]:
+                raise OutputDecodeError(f"{source}: output {ch} = {v!r} is not a motor pulse")
+            out.append(min(1.0, max(0.0, (v - lo) / (hi - lo))))
+        return tuple(out)
+
+
+def unwrap_usec(time32_usec: int, reference_usec: int) -> int:
+    """A uint32 µs time on the 64-bit clock of ``reference_usec`` (the IMU's, the same boot
+    clock): the value congruent to it mod 2³² nearest to the reference."""
+    base = reference_usec - (reference_usec % WRAP_USEC)
+    t = base + (time32_usec % WRAP_USEC)
+    if t - reference_usec > WRAP_USEC // 2:
+        t -= WRAP_USEC
+    elif reference_usec - t > WRAP_USEC // 2:
+        t += WRAP_USEC
+    return t
+
+
+def from_servo_output_raw(msg: object, omap: OutputMap, reference_usec: int) -> OutputSample:
+    """A pymavlink SERVO_OUTPUT_RAW of port 0 → OutputSample (its time unwrapped against the
+    latest IMU time)."""
+    if int(msg.port) != 0:  # type: ignore[attr-defined]
+        raise OutputDecodeError(f"SERVO_OUTPUT_RAW: port {msg.port} (outputs 1-16 are port 0)")  # type: ignore[attr-defined]
+    pulses = [getattr(msg, f"servo{k}_raw", 0) or 0 for k in range(1, 17)]
+    t = unwrap_usec(int(msg.time_usec), reference_usec)  # type: ignore[attr-defined]
+    return OutputSample(t, omap.scale(pulses, "SERVO_OUTPUT_RAW"), "SERVO_OUTPUT_RAW")
+
+
+def from_actuator_output_status(msg: object, omap: OutputMap) -> OutputSample:
+    """A pymavlink ACTUATOR_OUTPUT_STATUS → OutputSample (only the ``active`` outputs count)."""
+    active = int(msg.active)  # type: ignore[attr-defined]
+    values = list(msg.actuator)[:active]  # type: ignore[attr-defined]
+    t = int(msg.time_usec)  # type: ignore[attr-defined]
+    return OutputSample(t, omap.scale(values, "ACTUATOR_OUTPUT_STATUS"), "ACTUATOR_OUTPUT_STATUS")
+
+
+class OutputAligner:
+    """Output samples in, the one to pair with an IMU time out (``at``).
+
+    Duplicates (same time) and late ones (older than the newest kept by more than the buffer)
+    are counted and dropped; out-of-order ones within the buffer are placed where they belong,
+    so jitter between the two streams does not matter."""
+
+    def __init__(self, stale_s: float = 0.1, keep: int = 64) -> None:
+        self.stale_us = int(stale_s * 1e6)
+        self._times: deque[int] = deque(maxlen=keep)
+        self._samples: deque[OutputSample] = deque(maxlen=keep)
+        self.duplicates = 0
+        self.late = 0
+
+    def push(self, s: OutputSample) -> None:
+        times = self._times
+        if times and s.time_usec <= times[-1]:
+            if s.time_usec in times:
+                self.duplicates += 1
+                return
+            if s.time_usec < times[0]:
+                self.late += 1
+                return
+            if len(times) == times.maxlen:
+                times.popleft()
+                self._samples.popleft()
+            k = bisect_right(times, s.time_usec)  # jitter: put it where it belongs
+            times.insert(k, s.time_usec)
+            self._samples.insert(k, s)
+            return
+        times.append(s.time_usec)
+        self._samples.append(s)
+
+    def at(self, time_usec: int) -> OutputSample | None:
+        """The latest outputs at or before ``time_usec``, None if none or staler than the
+        limit (the IMU path never waits for them)."""
+        times = self._times
+        k = bisect_right(times, time_usec)
+        if k == 0:
+            return None
+        s = self._samples[k - 1]
+        return s if time_usec - s.time_usec <= self.stale_us else None
+
+    def reset(self) -> None:
+        self._times.clear()
+        self._samples.clear()

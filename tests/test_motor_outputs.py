@@ -1,0 +1,80 @@
+"""Motor outputs decoded, scaled and paired with IMU time (fdid.motor_outputs): both messages,
+the PWM range and channel map, the uint32 wrap, jitter, duplicates, drops, a stale stream and
+bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fdid import dialect
+from fdid.motor_outputs import (
+    WRAP_USEC,
+    OutputAligner,
+    OutputDecodeError,
+    OutputMap,
+    OutputSample,
+    from_actuator_output_status,
+    from_servo_output_raw,
+    unwrap_usec,
+)
+
+M = dialect.module()
+
+
+def servo(t32: int, pulses: list[int], port: int = 0):
+    pulses = pulses + [0] * (16 - len(pulses))
+    return M.MAVLink_servo_output_raw_message(t32, port, *pulses)
+
+
+def test_servo_output_raw_is_scaled_through_the_pwm_range_and_channel_map():
+    s = from_servo_output_raw(servo(5_000, [1000, 1500, 2000, 1250]), OutputMap(), 5_000)
+    assert s.motors == (0.0, 0.5, 1.0, 0.25) and s.time_usec == 5_000
+    # motors on outputs 5-8, ESCs calibrated 1100-1900 µs
+    omap = OutputMap(channels=(5, 6, 7, 8), pwm_min_us=1100, pwm_max_us=1900)
+    s = from_servo_output_raw(servo(7, [0, 0, 0, 0, 1100, 1500, 1900, 2000]), omap, 7)
+    assert s.motors == (0.0, 0.5, 1.0, 1.0)  # clipped above the range
+    with pytest.raises(OutputDecodeError, match="output 1 = 0"):
+        from_servo_output_raw(servo(7, [0, 1500, 1500, 1500]), OutputMap(), 7)  # not driven
+    with pytest.raises(OutputDecodeError, match="port 1"):
+        from_servo_output_raw(servo(7, [1500] * 4, port=1), OutputMap(), 7)
+    with pytest.raises(OutputDecodeError, match="not a motor pulse"):
+        from_servo_output_raw(servo(7, [1500, 65000, 1500, 1500]), OutputMap(), 7)
+
+
+def test_actuator_output_status_counts_only_its_active_outputs():
+    vals = [1200.0, 1400.0, 1600.0, 1800.0] + [0.0] * 28
+    msg = M.MAVLink_actuator_output_status_message(123_456_789_000, 4, vals)
+    s = from_actuator_output_status(msg, OutputMap())
+    assert s.time_usec == 123_456_789_000 and s.motors == pytest.approx((0.2, 0.4, 0.6, 0.8))
+    msg = M.MAVLink_actuator_output_status_message(1, 3, vals)
+    with pytest.raises(OutputDecodeError, match="no output 4"):
+        from_actuator_output_status(msg, OutputMap())
+    nan = M.MAVLink_actuator_output_status_message(1, 4, [math.nan, *vals[1:]])
+    with pytest.raises(OutputDecodeError):
+        from_actuator_output_status(nan, OutputMap())
+
+
+@pytest.mark.parametrize("imu_usec", [10_000, WRAP_USEC - 3_000, WRAP_USEC + 2_000, 5 * WRAP_USEC])
+def test_the_uint32_time_is_put_on_the_imu_clock(imu_usec: int):
+    for offset in (-4_000, 0, 1_500):  # outputs a little older or newer than the IMU sample
+        true = imu_usec + offset
+        assert unwrap_usec(true % WRAP_USEC, imu_usec) == true
+
+
+def test_alignment_with_jitter_duplicates_drops_and_a_stale_stream():
+    a = OutputAligner(stale_s=0.1)
+    times = [0, 5_000, 15_000, 10_000, 15_000, 20_000]  # late-by-jitter and a duplicate
+    for t in times:
+        a.push(OutputSample(t, (t / 1e5,) * 4, "x"))
+    assert a.duplicates == 1 and a.late == 0
+    assert a.at(-1) is None  # nothing at or before
+    assert a.at(12_000).time_usec == 10_000  # the latest at or before, in vehicle time
+    assert a.at(15_000).time_usec == 15_000
+    assert a.at(20_000 + 100_000).time_usec == 20_000  # just within the staleness limit
+    assert a.at(20_000 + 100_001) is None  # stale: missing, never waited for
+    for t in range(25_000, 25_000 + 64 * 5_000, 5_000):  # the buffer rolls on
+        a.push(OutputSample(t, (0.5,) * 4, "x"))
+    a.push(OutputSample(1_000, (0.5,) * 4, "x"))  # older than anything kept
+    assert a.late == 1
