@@ -1,0 +1,22 @@
+"""The SITL campaign's flights are drawn from its seed (fdid.bench.sitl_campaign): the same
+seed, the same flights; every kind the evaluation needs is there."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from fdid.bench.sitl_campaign import draw
+
+
+def test_flights_are_drawn_from_the_seed_and_cover_every_kind():
+    a = [draw(k, 5000) for k in range(120)]
+    assert a == [draw(k, 5000) for k in range(120)]
+    assert a != [draw(k, 5001) for k in range(120)]
+    kinds = Counter(s.kind for s in a)
+    assert kinds["none"] > 25 and kinds["prop_loss"] > 40 and kinds["partial"] > 10
+    sizes = Counter(len(s.motors) for s in a if s.kind == "prop_loss")
+    assert set(sizes) == {1, 2, 3}
+    for s in a:
+        assert all(1 <= m <= 4 for m in s.motors) and len(set(s.motors)) == len(s.motors)
+        assert 0 <= s.wind_ms <= 6 and (s.kind != "partial" or 0.2 <= s.thrust_factor <= 0.8)
+        assert s.hover_s >= (90 if s.kind == "none" else 4)
