@@ -101,7 +101,7 @@ class Row:
 def rows() -> list[Row]:
     """Every row of the bench, in order (the first is the reference)."""
     out = [Row("undisturbed", lambda hz: cd.Disturbance(), quick=True)]
-    for off in (0.25, 0.5, 1.0):
+    for off in (0.1, 0.25, 0.5, 1.0):
         end = ONSET_S - off
         out.append(
             Row(
