@@ -96,11 +96,12 @@ class Row:
     loss_end_s: float | None = None
     restart_at_s: float | None = None
     quick: bool = False
+    silent: bool = False  # the daemon should say nothing at all (no stream event)
 
 
 def rows() -> list[Row]:
     """Every row of the bench, in order (the first is the reference)."""
-    out = [Row("undisturbed", lambda hz: cd.Disturbance(), quick=True)]
+    out = [Row("undisturbed", lambda hz: cd.Disturbance(), quick=True, silent=True)]
     for off in (0.1, 0.25, 0.5, 1.0):
         end = ONSET_S - off
         out.append(
@@ -129,7 +130,8 @@ def rows() -> list[Row]:
         Row("flood: 10,000 other messages/s", lambda hz: cd.Flood(hz)),
         Row("random bytes from rotating ports (1000/s)", lambda hz: cd.RandomPorts(hz)),
         Row("impostor, unsigned link", lambda hz: cd.Impostor(), ("conflict",)),
-        Row("impostor, signing required", lambda hz: cd.Impostor(), sign=True, quick=True),
+        Row("impostor, signing required", lambda hz: cd.Impostor(), sign=True, quick=True,
+            silent=True),
         Row("restart: kill -9 at 4 s, state file", lambda hz: cd.Disturbance(),
             restart_at_s=ONSET_S - 2.0, quick=True),
     ]  # fmt: skip
@@ -155,6 +157,8 @@ class RowResult:
     loss_end_after_onset_ms: float | None = None
     monitoring_after_s: float | None = None  # restart row: first IMU sample → monitoring
     identified: list[int] = field(default_factory=list)
+    silent: bool = False
+    restart: bool = False
     error: str | None = None
     wall_s: float = 0.0
 
@@ -242,6 +246,7 @@ def run_row(row: Row, models: Path, work: Path, ref_delay_ms: float | None) -> R
     events = [e for d in daemons for e in d.events()]
     res = _measure(row, dist, listener.received, events, vehicle, relay, ref_delay_ms)
     res.alive = alive and error is None
+    res.silent, res.restart = row.silent, row.restart_at_s is not None
     res.error = error
     if row.restart_at_s is not None and bind_wall is not None and relay is not None:
         res.monitoring_after_s = _monitoring_after(daemons[-1], relay, bind_wall)
@@ -359,10 +364,10 @@ def verdict(r: RowResult, ref_delay_ms: float | None) -> list[str]:
     for k, n in r.said.items():
         if k not in r.expect and n > 1:
             miss.append(f"{k} said {n}×")
-    if not r.expect and r.name.startswith(("undisturbed", "impostor, signing")) and r.said:
+    if r.silent and r.said:
         miss.append("said something (expected nothing)")
     if r.monitoring_after_s is not None and r.monitoring_after_s > MONITOR_AFTER_RESTART_S:
         miss.append(f"monitoring {r.monitoring_after_s:.2f} s after the first sample")
-    if r.name.startswith("restart") and r.monitoring_after_s is None:
+    if r.restart and r.monitoring_after_s is None:
         miss.append("monitoring after restart not seen")
     return miss
