@@ -85,3 +85,25 @@ def test_a_restart_or_a_long_loss_loses_nothing():
 def test_a_repeated_frame_is_a_duplicate():
     _, v = run([5, 6, 6, 7])
     assert v == [sl.MAIN, sl.MAIN, sl.DUPLICATE, sl.MAIN]
+
+
+def test_reordered_and_doubled_frames_are_the_vehicles_not_a_second_sender():
+    rng = random.Random(4)
+    seqs = vehicle(3000, 9, rng, loss=0.0)
+    for k in range(100, 2900, 37):  # swap neighbours: reordered on the way
+        seqs[k], seqs[k + 1] = seqs[k + 1], seqs[k]
+    lanes, v = run(seqs)
+    assert not lanes.conflict and lanes.stats.other == 0
+    assert v.count(sl.LATE) == lanes.stats.late == len(range(100, 2900, 37))
+    doubled = [s for s in vehicle(1000, 3, rng, loss=0.0) for _ in (0, 1)]
+    lanes, v = run(doubled)
+    assert v.count(sl.DUPLICATE) == 1000 and v.count(sl.MAIN) == 1000 and not lanes.conflict
+
+
+def test_a_lone_stray_frame_is_forgotten_and_costs_the_vehicle_nothing():
+    """A stray frame starts an other lane; the vehicle's numbers pass its number every 256
+    frames, and must not be taken for its copies once it has gone quiet."""
+    rng = random.Random(5)
+    seqs = [*vehicle(400, 0, rng, loss=0.0), 77, *vehicle(5000, 144, rng, loss=0.0)]
+    lanes, v = run(seqs)
+    assert v.count(sl.MAIN) == len(seqs) - 1 and not lanes.conflict

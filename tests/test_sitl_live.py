@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(
 
 def test_a_motor_failure_reaches_the_ground_station_through_arducopter():
     assert SITL is not None
-    flight = fly(SITL, motor=3, speedup=4, hover_s=3.0, post_s=3.0)
+    flight = fly(SITL, motor=3, speedup=4, hover_s=3.0, post_s=3.0, instance=5)  # its own ports
     kinds = [m.get_type() for _, m in flight.received]
     assert "HEARTBEAT" in kinds, "fdid's HEARTBEAT was not routed to the ground station"
     first = flight.first_alert()

@@ -76,6 +76,8 @@ def statustext(event: Event) -> tuple[int, str]:
             severity, text = INFO, f"IMU {_hz(d.get('rate_hz'))}Hz OK, MONITORING"
         elif status == "conflict":
             severity, text = CRITICAL, "TWO SENDERS CLAIM THE VEHICLE"
+        elif status == "order":
+            severity, text = NOTICE, f"MAVLINK {str(d.get('reason', '?')).upper()}"
         elif status == "clock":
             severity, text = NOTICE, f"IMU TIME {str(d.get('reason', '?')).upper()}"
         elif status == "source_changed":

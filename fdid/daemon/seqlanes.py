@@ -15,7 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 MAIN, OTHER, HOLD, DUPLICATE, SWITCHED = "main", "other", "hold", "duplicate", "switched"
-AMBIGUOUS = "ambiguous"
+AMBIGUOUS, LATE = "ambiguous", "late"
+LATE_BY = 8  # a frame at most this far behind the main lane's latest is a late one of its own
+OTHER_FORGOTTEN_AFTER = 512  # frames with none of the other lane: it has gone
 
 
 @dataclass
@@ -24,6 +26,7 @@ class LaneStats:
 
     other: int = 0
     duplicates: int = 0
+    late: int = 0  # frames of the vehicle's that came after newer ones (reordered on the way)
     switches: int = 0
     ambiguous: int = 0  # frames either sender could have sent, while both were sending
     swaps: int = 0  # the lanes found crossed (the vehicle's frames in the other) and put right
@@ -33,9 +36,10 @@ class SeqLanes:
     """``frame(seq)`` per frame of the watched vehicle's ids (every one, those the daemon skips
     too: the framer reports them) → MAIN (use it), OTHER (another sender's: drop it), HOLD
     (another lane while the main one is quiet: keep it until it is known whose), DUPLICATE (a
-    frame seen again: drop it), AMBIGUOUS (while two senders are both sending, a frame either
-    could have sent: drop it), SWITCHED (the other lane took over: use it and those held, and
-    the caller should say so).
+    frame seen again: drop it), LATE (a few behind the vehicle's latest: one of its own that came
+    out of order; drop it, its sample is older than one already used), AMBIGUOUS (while two
+    senders are both sending, a frame either could have sent: drop it), SWITCHED (the other lane
+    took over: use it and those held, and the caller should say so).
 
     A frame continues the lane whose latest number it follows most closely (within ``window``,
     for frames lost on the way); one that follows neither starts the other lane. While the main
@@ -51,6 +55,7 @@ class SeqLanes:
         self._misses = 0  # frames of the other lane since the main lane's last
         self._run_other = 0  # frames of the other lane that continued it
         self._interleaved = 0  # frames of the main lane since the other lane began
+        self._since_other = 0  # frames since the other lane's latest
 
     @property
     def conflict(self) -> bool:
@@ -66,13 +71,25 @@ class SeqLanes:
         if last[0] is None:
             last[0] = seq
             return MAIN
+        self._since_other += 1
+        if last[1] is not None and self._since_other > OTHER_FORGOTTEN_AFTER:
+            last[1] = None  # an other lane that has gone quiet is forgotten
+            self._run_other = self._interleaved = 0
         d = [(seq - x) & 0xFF if x is not None else 256 for x in last]
-        if d[1] == 0 and not imu and self.conflict:  # the vehicle's, on the injector's number
-            last[0], self._misses = seq, 0
-            return MAIN
-        if d[0] == 0 or d[1] == 0:
-            self.stats.duplicates += 1
-            return DUPLICATE
+        if d[0] == 0:  # the main lane's number again: a copy, or another sender on it
+            if last[1] is None:
+                self.stats.duplicates += 1
+                return DUPLICATE
+            self.stats.other += 1
+            return OTHER
+        if d[1] == 0:  # the other lane's number: the vehicle's next if it continues its lane
+            if imu or d[0] > self.window:  # and is not an IMU frame, which could be either's
+                self.stats.other += 1
+                return OTHER
+            d[1] = 256
+        if d[0] >= 256 - LATE_BY and last[1] is None:
+            self.stats.late += 1  # just behind the vehicle's latest: one of its own, reordered
+            return LATE
         fits = [x <= self.window for x in d]
         if fits[0] and fits[1]:
             if imu and self.conflict and abs(d[0] - d[1]) <= 1:  # either's next: not used,
@@ -85,6 +102,8 @@ class SeqLanes:
         else:  # follows neither: a new other lane
             lane = 1
             last[1], self._run_other, self._interleaved = None, 0, 0
+        if lane == 1:
+            self._since_other = 0
         if lane == 1 and last[1] is not None:
             self._run_other += 1
         if lane == 1 and not imu and self.conflict:  # the vehicle's lane: the lanes were crossed

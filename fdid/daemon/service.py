@@ -198,6 +198,7 @@ class Service:
         self.scanner.on_unchecked = self._unchecked_seq
         self._held_frames: list[tuple[Frame, float]] = []  # while a lane is in doubt
         self._conflict_said = False
+        self._order_said: set[str] = set()
         self._time_said: set[str] = set()
         self.state = State.WAITING_LINK if link is not None else State.WAITING_VEHICLE
         self.last_time_usec = 0
@@ -505,8 +506,15 @@ class Service:
             for hf, t in held:
                 self._dispatch(hf, t)
             return True
-        if lane == sl.DUPLICATE:
-            self.counts["frame_duplicates"] += 1
+        if lane in (sl.DUPLICATE, sl.LATE):
+            key = "frame_duplicates" if lane == sl.DUPLICATE else "frames_late"
+            self.counts[key] += 1
+            if lane not in self._order_said:
+                self._order_said.add(lane)
+                what = "received twice" if lane == sl.DUPLICATE else "out of order"
+                log.warning("vehicle frames %s: dropped and counted (%s)", what, key)
+                detail = {"status": "order", "reason": f"frames {what}"}
+                self.emit(Event("stream", self.last_time_usec, detail=detail))
             return False
         if lane == sl.AMBIGUOUS:
             self.counts["frames_ambiguous"] += 1
@@ -851,6 +859,7 @@ class Service:
             out[k] = self.counts[k]
         out["frames_other_sender"] = self.counts["frames_other_sender"]
         out["frame_duplicates"] = self.counts["frame_duplicates"]
+        out["frames_late"] = self.counts["frames_late"]
         g = self.time_guard.counts
         out["imu_time_duplicate"] = g[tg.DUPLICATE]
         out["imu_time_late"] = g[tg.LATE]
