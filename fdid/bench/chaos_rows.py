@@ -124,9 +124,9 @@ def rows() -> list[Row]:
         Row("stray IMU frames near zero, 11/s", lambda hz: cd.StrayFrames(hz),
             ("clock:outliers",), quick=True),
         Row("duplicated stream (every frame twice)", lambda hz: cd.Duplicate(),
-            ("clock:duplicate",)),
+            ("order:frames received twice",)),
         Row("reordered frames (10 % of samples swapped)", lambda hz: cd.Reorder(),
-            ("clock:late",)),
+            ("order:frames out of order",)),
         Row("flood: 10,000 other messages/s", lambda hz: cd.Flood(hz)),
         Row("random bytes from rotating ports (1000/s)", lambda hz: cd.RandomPorts(hz)),
         Row("impostor, unsigned link", lambda hz: cd.Impostor(), ("conflict",)),
@@ -169,7 +169,8 @@ class RowResult:
 def _key(ev: dict[str, Any]) -> str:
     d = ev.get("detail") or {}
     status = str(d.get("status", "?"))
-    return f"{status}:{d['reason']}" if status == "clock" and "reason" in d else status
+    keyed = status in ("clock", "order") and "reason" in d  # which kind of time or order trouble
+    return f"{status}:{d['reason']}" if keyed else status
 
 
 def _stream_texts(received: list[Any]) -> list[str]:
