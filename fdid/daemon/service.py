@@ -244,11 +244,9 @@ class Service:
             lane = self.lanes.frame(
                 f.data[2] if f.mavlink1 else f.data[4], f.msg_id in self._imu_ids
             )
+            self._settle_held(lane)
             if lane != sl.MAIN and not self._on_lane(lane, f, now):
                 return
-            if self._held_frames and lane == sl.MAIN:  # the held ones were another sender's
-                self.counts["frames_other_sender"] += len(self._held_frames)
-                self._held_frames.clear()
         self._dispatch(f, now)
 
     def _dispatch(self, f: Frame, now: float) -> None:
@@ -481,14 +479,19 @@ class Service:
             return  # not checked, so not believed: with signing, sequences do not matter
         v = self.tracker.vehicle
         if v is not None and system_id == v.system_id and component_id == v.component_id:
-            lane = self.lanes.frame(seq)
-            if lane == sl.SWITCHED and self._held_frames:
-                held, self._held_frames = self._held_frames, []
-                for hf, t in held:
-                    self._dispatch(hf, t)
-            elif lane == sl.MAIN and self._held_frames:
-                self.counts["frames_other_sender"] += len(self._held_frames)
-                self._held_frames.clear()
+            self._settle_held(self.lanes.frame(seq))
+
+    def _settle_held(self, lane: str) -> None:
+        """Frames held while it was not known whose they were: the vehicle's when its lane
+        switched (used now, in order), another sender's when the vehicle's lane went on."""
+        if not self._held_frames or lane not in (sl.MAIN, sl.SWITCHED):
+            return
+        held, self._held_frames = self._held_frames, []
+        if lane == sl.MAIN:
+            self.counts["frames_other_sender"] += len(held)
+            return
+        for hf, t in held:
+            self._dispatch(hf, t)
 
     def _on_lane(self, lane: str, f: Frame, now: float) -> bool:
         """A frame of the vehicle's ids that is not the next of its sequence: True to use it
@@ -502,9 +505,6 @@ class Service:
                 "change in what it sends): following it",
                 self.tracker.vehicle.system_id if self.tracker.vehicle else 0,
             )
-            held, self._held_frames = self._held_frames, []
-            for hf, t in held:
-                self._dispatch(hf, t)
             return True
         if lane in (sl.DUPLICATE, sl.LATE):
             key = "frame_duplicates" if lane == sl.DUPLICATE else "frames_late"
