@@ -31,22 +31,25 @@ from fdid.airborne import spans_of_frames
 from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
 from fdid.imu import IMU_SOURCES
+from fdid.motor_outputs import PLAUSIBLE_PWM_US, OutputMap, pair_with_imu
 from fdid.recording import SUFFIXES, open_recording
 from fdid.recording.model import rate_of
 from fdid.resample import resample_array
-from fdid.tlog import imu_of_frames, read_frames
-from fdid.windows import anchored_window_ends, grid_index, windows_ending_at
+from fdid.tlog import OutputSeries, imu_of_frames, outputs_of_frames, read_frames
+from fdid.windows import anchored_window_ends, grid_index, needs_outputs, windows_ending_at
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
-CACHE_VERSION = 3  # 2: with the airborne spans; 3: the grid starts past a multiple of its period
+CACHE_VERSION = 4  # 2: airborne spans; 3: the grid starts past a multiple of its period; 4: outputs
 UNLABELLED = {"fault": {"kind": "none", "motors": []}, "unlabelled": True}
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
 
 @dataclass
 class FlightData:
-    """One recorded flight resampled to the model rate: (M,) µs, (M, 9) SI, (M,) segment."""
+    """One recorded flight resampled to the model rate: (M,) µs, (M, 9) SI, (M,) segment; and
+    where the recording has them, (M, 4) the motor outputs paired with each IMU sample (0..1, NaN
+    where missing or stale), resampled with it as the daemon does."""
 
     name: str
     campaign: str
@@ -58,6 +61,8 @@ class FlightData:
     spans: tuple[tuple[int, int | None], ...] | None = None  # its airborne spans, if decoded
     rate_hz: float = 0.0  # the grid's rate; 0: taken from the times
     imu_rate_hz: float | None = None  # the recording's own IMU rate (before resampling), if known
+    outputs: np.ndarray | None = None  # (M, 4) motor commands 0..1 beside ``values``, if any
+    outputs_source: str | None = None  # the message they came from
 
     @property
     def grid_rate_hz(self) -> float:
@@ -137,23 +142,41 @@ class FlightData:
             return max(0.0, (end - lo) / 1e6)
         return sum(max(0, min(end if b is None else b, end) - max(a, lo)) for a, b in spans) / 1e6
 
+    @property
+    def has_outputs(self) -> bool:
+        return self.outputs is not None
+
+    def channel_values(self, channels: list[int]) -> np.ndarray:
+        """(M, C) the ``channels`` (indices into the 13 of :data:`fdid.windows.CHANNEL_NAMES`);
+        a DataError when they include the motor outputs and the recording has none."""
+        if not needs_outputs(channels):
+            return self.values[:, channels]
+        if self.outputs is None:
+            raise DataError(f"{self.name}: the recording has no motor outputs")
+        return np.concatenate([self.values, self.outputs], axis=1)[:, channels]
+
     def windows(
         self, window: int, stride: int, channels: list[int]
     ) -> tuple[np.ndarray, np.ndarray]:
         """(N, window, C) raw windows not crossing a restart or the warm-up; (N,) end µs. They
         end where the daemon's do: at grid rows whose index is a multiple of ``stride``
-        (:func:`fdid.windows.anchored_window_ends`)."""
+        (:func:`fdid.windows.anchored_window_ends`). With the motor outputs among ``channels``,
+        windows where they are missing or stale (NaN) are left out: the daemon's IMU-only path
+        has those."""
         xs, ts = [], []
         t0 = self.time_usec[0] + WARMUP_S * 1e6 if len(self.time_usec) else 0
         rate = self.grid_rate_hz
+        allx = self.channel_values(channels)
         for seg in np.unique(self.segment):
             idx = np.flatnonzero(self.segment == seg)
-            x = self.values[idx][:, channels]
+            x = allx[idx]
             t_seg = self.time_usec[idx]
             end = anchored_window_ends(grid_index(t_seg, rate), window, stride)
             w = windows_ending_at(x, end, window)
             t_end = t_seg[end]
             keep = t_seg[end - window + 1] >= t0
+            if needs_outputs(channels):
+                keep &= ~np.isnan(w).any(axis=(1, 2))
             xs.append(w[keep])
             ts.append(t_end[keep])
         if not xs:
@@ -192,15 +215,27 @@ def _decode_one(args: tuple[str, str, float]) -> str:
     cache = _cache_path(tlog, source, rate_hz)
     if cache.exists():
         return str(cache)
+    omap = _output_map(tlog.with_suffix(".json"))
+    outs: OutputSeries | None
     if tlog.suffix.lower() == ".tlog":
         data, frames = read_frames(tlog)  # scanned once for the samples and the gate
         series = imu_of_frames(data, frames, source, tlog)
         spans = spans_of_frames(data, frames, source)
+        outs = outputs_of_frames(data, frames, series.system_id, int(series.time_usec[0]), omap)
     else:  # a .bin/.ulg: its own sources; a MAVLink name means the one replay would stream
         rec = open_recording(tlog)
         src = "auto" if source in IMU_SOURCES else source
         series, spans = rec.imu(src), rec.gate_spans(src)
-    t, v, seg = resample_array(series.time_usec, series.values, rate_hz)
+        outs = _recording_outputs(rec, omap)
+    values = series.values
+    if outs is not None:  # paired with each IMU sample, then resampled with it, as live
+        paired = pair_with_imu(series.time_usec, outs.time_usec, outs.motors)
+        values = np.concatenate([values, paired], axis=1)
+    t, v, seg = resample_array(series.time_usec, values, rate_hz)
+    extra = {} if outs is None else {"outputs": v[:, 9:].astype(np.float32)}
+    if outs is not None:
+        extra["outputs_source"] = np.array(outs.source)
+        v = v[:, :9]
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(f".tmp{os.getpid()}.npz")
     span_arr = np.array([(a, -1 if b is None else b) for a, b in spans], np.int64).reshape(-1, 2)
@@ -212,9 +247,39 @@ def _decode_one(args: tuple[str, str, float]) -> str:
         segment=seg,
         airborne=span_arr,
         imu_rate_hz=rate,
+        **extra,
     )
     os.replace(tmp, cache)
     return str(cache)
+
+
+def _output_map(label_path: Path) -> OutputMap:
+    """The PWM range a flight's label gives (firmware-sim writes it), else the default map."""
+    try:
+        motors = json.loads(label_path.read_text()).get("motors") or {}
+        return OutputMap(
+            pwm_min_us=float(motors.get("pwm_min_us", 1000.0)),
+            pwm_max_us=float(motors.get("pwm_max_us", 2000.0)),
+        )
+    except (OSError, ValueError, TypeError, AttributeError):
+        return OutputMap()
+
+
+def _recording_outputs(rec: Any, omap: OutputMap) -> OutputSeries | None:
+    """A .bin/.ulg's motor outputs scaled to 0..1 per motor (rows without usable values left
+    out), or None."""
+    m = rec.motors
+    if m is None or m.values.shape[1] < max(omap.channels):
+        return None
+    cols = m.values[:, [c - 1 for c in omap.channels]].astype(np.float64)
+    ok = np.isfinite(cols).all(axis=1)
+    if m.unit == "pwm_us":  # as OutputMap.scale: a pulse outside the plausible range is no command
+        lo, hi = PLAUSIBLE_PWM_US
+        ok &= ((cols >= lo) & (cols <= hi)).all(axis=1)
+        cols = np.clip((cols - omap.pwm_min_us) / (omap.pwm_max_us - omap.pwm_min_us), 0, 1)
+    if not ok.any():
+        return None
+    return OutputSeries(m.source, m.time_usec[ok], cols[ok], int((~ok).sum()))
 
 
 def list_flights(directory: str | Path) -> list[tuple[Path, Path | None]]:
@@ -287,6 +352,8 @@ def load_campaign(
                 spans,
                 float(rate_hz),
                 imu_rate_hz=float(z["imu_rate_hz"]) if "imu_rate_hz" in z else None,
+                outputs=z.get("outputs"),
+                outputs_source=str(z["outputs_source"]) if "outputs_source" in z else None,
             )
         )
     return flights

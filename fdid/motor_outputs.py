@@ -17,6 +17,8 @@ from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 WRAP_USEC = 1 << 32  # SERVO_OUTPUT_RAW.time_usec is a uint32
 PLAUSIBLE_PWM_US = (500.0, 2500.0)  # beyond these a pulse width is not a motor command
 
@@ -139,3 +141,34 @@ class OutputAligner:
     def reset(self) -> None:
         self._times.clear()
         self._samples.clear()
+
+
+def unwrap_series(time32_usec: np.ndarray, reference_usec: int) -> np.ndarray:
+    """uint32 µs times in file order → the IMU's 64-bit clock: each unwrapped against the one
+    before it (the first against ``reference_usec``), so a stream crossing the wrap stays on."""
+    out = np.empty(len(time32_usec), np.int64)
+    ref = int(reference_usec)
+    for k, t in enumerate(time32_usec.tolist()):
+        ref = unwrap_usec(int(t), ref)
+        out[k] = ref
+    return out
+
+
+def pair_with_imu(
+    imu_usec: np.ndarray, out_usec: np.ndarray, out_motors: np.ndarray, stale_s: float = 0.1
+) -> np.ndarray:
+    """Batch form of :class:`OutputAligner`: (N,) IMU µs, (K,) output µs, (K, M) commands →
+    (N, M) the latest commands at or before each IMU sample, NaN where none or staler than
+    ``stale_s``. Duplicate output times keep the first, as the aligner does."""
+    n, m = len(imu_usec), out_motors.shape[1] if out_motors.ndim == 2 else 0
+    paired = np.full((n, m), np.nan)
+    if len(out_usec) == 0 or n == 0:
+        return paired
+    order = np.argsort(out_usec, kind="stable")
+    t, v = out_usec[order], out_motors[order]
+    first = np.concatenate([[True], np.diff(t) > 0])
+    t, v = t[first], v[first]
+    k = np.searchsorted(t, imu_usec, side="right") - 1
+    ok = (k >= 0) & (imu_usec - t[np.maximum(k, 0)] <= int(stale_s * 1e6))
+    paired[ok] = v[k[ok]]
+    return paired

@@ -10,7 +10,7 @@ same bundle, windows and :class:`~fdid.decision.Decider` in batch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -18,7 +18,9 @@ from fdid.bundle import Bundle
 from fdid.events import Event
 from fdid.imu import ImuSample
 from fdid.resample import Resampler
-from fdid.windows import grid_index_of
+from fdid.windows import IMU_CHANNELS, grid_index_of, needs_outputs
+
+NO_MOTORS = (float("nan"),) * 4  # a sample's motor outputs where there are none
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,7 @@ class Pipeline:
         self.bundle = bundle
         self.config = config or PipelineConfig()
         self._channels = tuple(int(c) for c in bundle.channels)
+        self.needs_outputs = needs_outputs(self._channels)
         self._normaliser = bundle.normaliser
         self.stats: dict[str, int] = {
             "samples": 0,
@@ -52,8 +55,8 @@ class Pipeline:
 
     @property
     def channels(self) -> tuple[int, ...]:
-        """The channels the models read (indices into :meth:`ImuSample.values`)."""
-        return self._channels
+        """The IMU channels the models read (indices into :meth:`ImuSample.values`)."""
+        return tuple(c for c in self._channels if c < IMU_CHANNELS)
 
     @property
     def state(self) -> str:
@@ -65,6 +68,14 @@ class Pipeline:
     @property
     def last_score(self) -> float | None:
         return self._last_score
+
+    def full(self) -> bool:
+        """A whole window is in the ring since the start or the last gap."""
+        return self._rows >= self.bundle.window
+
+    def restart_decision(self) -> None:
+        """A fresh decision state, the window kept (this path takes over from the other)."""
+        self.decider = self.bundle.decider()
 
     def reset(self) -> None:
         """Forget everything (vehicle reboot, landing, a new flight)."""
@@ -79,9 +90,16 @@ class Pipeline:
         self._since_window = -1  # -1 until the first window since the start or the last gap
         self._last_score: float | None = None
 
-    def push(self, sample: ImuSample) -> list[Event]:
+    def push(
+        self, sample: ImuSample, motors: tuple[float, ...] | None = None, infer: bool = True
+    ) -> list[Event]:
+        """One IMU sample (with the motor outputs paired with it, for a bundle that reads them:
+        :mod:`fdid.motor_outputs`). ``infer`` False keeps the window filled without running the
+        models (the path not in use, ready to take over)."""
         self.stats["samples"] += 1
         v = sample.values()
+        if self.needs_outputs:
+            v = (*v, *(motors or NO_MOTORS))
         values = np.array([v[i] for i in self._channels], np.float64)
         grid = self.resampler.push(sample.time_usec, values)
         if self.resampler.generation != self._generation:  # a gap or reboot: refill the window
@@ -104,7 +122,8 @@ class Pipeline:
             if k % b.stride:
                 continue
             self._since_window = 0
-            events.extend(self._window(t_usec, k // b.stride))
+            if infer:
+                events.extend(self._window(t_usec, k // b.stride))
         return events
 
     def _window(self, t_usec: int, n: int) -> list[Event]:
@@ -132,4 +151,6 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        return self.decider.step(t_usec, score, classify, x, calm, due)  # x: for the namer
+        events = self.decider.step(t_usec, score, classify, x, calm, due)  # x: for the namer
+        path = "outputs" if self.needs_outputs else "imu"  # which models decided
+        return [replace(e, detail={**e.detail, "path": path}) for e in events]

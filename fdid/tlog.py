@@ -21,6 +21,13 @@ from fdid import mav
 from fdid.daemon.framer import FrameScanner
 from fdid.errors import DataError
 from fdid.imu import IMU_MSG_IDS, IMU_SOURCES, FrameImuDecoder, ImuDecodeError
+from fdid.motor_outputs import (
+    OutputDecodeError,
+    OutputMap,
+    from_actuator_output_status,
+    from_servo_output_raw,
+    unwrap_series,
+)
 
 log = logging.getLogger(__name__)
 _STAMP = 8
@@ -202,3 +209,67 @@ def _series(
         sysids.most_common(1)[0][0],
         rejected,
     )
+
+
+SERVO_OUTPUT_RAW_ID, ACTUATOR_OUTPUT_STATUS_ID = 36, 375
+OUTPUT_MSG_IDS = {"SERVO_OUTPUT_RAW": SERVO_OUTPUT_RAW_ID, "ACTUATOR_OUTPUT_STATUS": 375}
+
+
+@dataclass
+class OutputSeries:
+    """The motor outputs of one vehicle in a recording: (K,) vehicle µs, (K, M) commands 0..1."""
+
+    source: str
+    time_usec: np.ndarray
+    motors: np.ndarray
+    rejected: int = 0
+
+
+def outputs_of_frames(
+    data: bytes,
+    frames: list[tuple[int, int, int]],
+    system_id: int,
+    reference_usec: int,
+    omap: OutputMap | None = None,
+) -> OutputSeries | None:
+    """The motor outputs of vehicle ``system_id`` (``SERVO_OUTPUT_RAW`` port 0, else
+    ``ACTUATOR_OUTPUT_STATUS``), decoded and scaled as the daemon does (:mod:`fdid.motor_outputs`);
+    uint32 times unwrapped onto the IMU's clock from ``reference_usec``. None where there are none.
+    Frames with a bad CRC, of another system or with no usable motor values are counted rejected."""
+    omap = omap or OutputMap()
+    present = {f[0] for f in frames}
+    for name, want in OUTPUT_MSG_IDS.items():
+        if want not in present:
+            continue
+        parser = mav.common().MAVLink(None)
+        times: list[int] = []
+        rows: list[tuple[float, ...]] = []
+        rejected = 0
+        for msgid, start, end in frames:
+            if msgid != want:
+                continue
+            try:
+                msg = parser.decode(bytearray(data[start:end]))
+            except Exception:  # pymavlink raises a bare MAVError on a bad CRC
+                rejected += 1
+                continue
+            if msg.get_srcSystem() != system_id:
+                rejected += 1
+                continue
+            try:
+                if want == SERVO_OUTPUT_RAW_ID:
+                    s = from_servo_output_raw(msg, omap, 0)
+                else:
+                    s = from_actuator_output_status(msg, omap)
+            except OutputDecodeError:
+                rejected += 1
+                continue
+            times.append(int(msg.time_usec) if want == SERVO_OUTPUT_RAW_ID else s.time_usec)
+            rows.append(s.motors)
+        if not times:
+            continue
+        t = np.asarray(times, np.int64)
+        if want == SERVO_OUTPUT_RAW_ID:
+            t = unwrap_series(t, reference_usec)
+        return OutputSeries(name, t, np.asarray(rows, np.float64), rejected)
+    return None

@@ -11,27 +11,41 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CHANNEL_GROUPS: dict[str, tuple[int, int, int]] = {
+CHANNEL_GROUPS: dict[str, tuple[int, ...]] = {
     "accel": (0, 1, 2),
     "gyro": (3, 4, 5),
     "mag": (6, 7, 8),
+    "outputs": (9, 10, 11, 12),  # motors 1-4's commands, 0..1 (fdid.motor_outputs)
 }
 CHANNEL_NAMES = (
     "accel_x_mss", "accel_y_mss", "accel_z_mss",
     "gyro_x_rads", "gyro_y_rads", "gyro_z_rads",
     "mag_x_gauss", "mag_y_gauss", "mag_z_gauss",
+    "motor1_cmd", "motor2_cmd", "motor3_cmd", "motor4_cmd",
 )  # fmt: skip
+IMU_CHANNELS = 9  # channels 0-8 come from the IMU sample; 9-12 from the motor outputs
+OUTPUT_CHANNELS = CHANNEL_GROUPS["outputs"]
+
+
+def needs_outputs(channels: list[int] | tuple[int, ...]) -> bool:
+    """True when the models read a motor-output channel (the bundle needs the outputs)."""
+    return any(c >= IMU_CHANNELS for c in channels)
 
 
 def channel_indices(groups: list[str] | tuple[str, ...]) -> list[int]:
-    """``["accel", "gyro"]`` → indices into the nine-channel sample, in the fixed order."""
+    """``["accel", "gyro"]`` → indices into the thirteen channels (nine of the IMU sample, then
+    the four motor outputs), in the fixed order."""
     out: list[int] = []
     for g in groups:
         if g not in CHANNEL_GROUPS:
-            raise ValueError(f"unknown channel group {g!r}: choose from accel, gyro, mag")
+            raise ValueError(f"unknown channel group {g!r}: choose from accel, gyro, mag, outputs")
         out.extend(CHANNEL_GROUPS[g])
     if not out or len(set(out)) != len(out):
-        raise ValueError("channels: name each of accel, gyro, mag at most once, at least one")
+        raise ValueError(
+            "channels: name each of accel, gyro, mag, outputs at most once, at least one"
+        )
+    if all(c >= IMU_CHANNELS for c in out):
+        raise ValueError("channels: the motor outputs go beside the IMU, not alone")
     return sorted(out)
 
 

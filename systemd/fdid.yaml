@@ -106,6 +106,22 @@ signing:
   require: false
   link_id: 1
 
+# The vehicle's motor outputs (docs/daemon.md, "Motor outputs"): with an outputs bundle in
+# MODELS/outputs/, it decides while SERVO_OUTPUT_RAW (port 0) or ACTUATOR_OUTPUT_STATUS come at
+# the IMU's rate, and the IMU-only bundle whenever they do not (said once each way). channels:
+# the outputs of motors 1, 2, 3, 4 (ArduPilot: the SERVOn with SERVOn_FUNCTION 33..36; PX4 Quad-X:
+# main outputs 1-4); pwm_min_us/pwm_max_us: the ESCs' range (MOT_PWM_MIN/MAX; PX4 PWM_MAIN_MINn/
+# MAXn); stale_s: older outputs at an IMU sample count as missing; request: ask the vehicle for
+# them at the IMU's rate (MAV_CMD_SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM RC_CHANNELS);
+# use: false runs the IMU-only bundle always.
+motor_outputs:
+  use: true
+  channels: [1, 2, 3, 4]
+  pwm_min_us: 1000
+  pwm_max_us: 2000
+  stale_s: 0.1
+  request: true
+
 # Bad input (CRC errors, junk bytes, implausible IMU values, IMU from other systems) is counted
 # and logged at most this often, in seconds.
 stats_log_s: 10.0

@@ -91,7 +91,8 @@ def test_example_config_is_valid_and_documents_every_key(repo_root: Path):
     assert cfg.connect and cfg.alert_log == "/var/lib/fdid/alerts.jsonl"
     text = example.read_text()
     for f in dataclasses.fields(DaemonConfig):
-        name = f.name.removeprefix("signing_")  # nested under "signing:" in the file
+        # nested under "signing:" and "motor_outputs:" in the file
+        name = f.name.removeprefix("signing_").removeprefix("motor_outputs_")
         assert f"{name}:" in text, f"systemd/fdid.yaml does not document {f.name}"
     assert cfg.signing_key_file is None and cfg.signing_link_id == 1
 

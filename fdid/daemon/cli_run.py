@@ -94,14 +94,16 @@ def models_dir(cfg: DaemonConfig) -> Path:
 
 
 def load_pipeline(cfg: DaemonConfig) -> Any:
-    """The bundle's pipeline; a missing or corrupt bundle is a BundleError."""
-    from fdid.bundle import load_bundle
-    from fdid.pipeline import Pipeline
+    """The models folder's pipeline (with an outputs bundle beside the IMU-only one: both paths,
+    :mod:`fdid.twopath`); a missing or corrupt bundle is a BundleError."""
+    from fdid.bundles import load_models
 
-    bundle = load_bundle(models_dir(cfg), threads=cfg.ort_threads, batch=1)  # a window at a time
+    models = load_models(
+        models_dir(cfg), cfg.ort_threads, batch=1, use_outputs=cfg.motor_outputs_use
+    )  # a window at a time
     if not cfg.model_gate:
-        bundle.gate_limits = None  # every window through the models, as a bundle without a gate
-    return Pipeline(bundle)
+        models.without_gate()  # every window through the models, as bundles without a gate
+    return models.pipeline()
 
 
 def serve(cfg: DaemonConfig, pipeline: Any) -> int:

@@ -54,6 +54,14 @@ class DaemonConfig:
     signing_key_file: str | None = None  # 32 bytes or 64 hex digits, readable by its owner only
     signing_require: bool = False  # drop unsigned and badly signed frames
     signing_link_id: int = 1  # the link id of what we sign
+    # the vehicle's motor outputs (YAML: a ``motor_outputs:`` mapping with use, channels,
+    # pwm_min_us, pwm_max_us, stale_s, request): the outputs bundle decides while they come in
+    motor_outputs_use: bool = True  # false: the IMU-only bundle always, outputs ignored
+    motor_outputs_channels: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # motors 1-4
+    motor_outputs_pwm_min_us: float = 1000.0  # the ESCs' range (MOT_PWM_MIN / PWM_MAIN_MINn)
+    motor_outputs_pwm_max_us: float = 2000.0
+    motor_outputs_stale_s: float = 0.1  # outputs older than this at an IMU sample: missing
+    motor_outputs_request: bool = True  # ask for SERVO_OUTPUT_RAW at the model's IMU rate
     stats_log_s: float = 10.0  # bad-input counters are logged at most this often
     log_lines_per_s: float = 20.0  # the daemon's log lines a second, beyond a burst; 0: no bound
 
@@ -97,6 +105,16 @@ class DaemonConfig:
         ):
             if getattr(self, key) <= 0:
                 raise ConfigError(f"{key}: must be positive")
+        if not self.motor_outputs_pwm_max_us > self.motor_outputs_pwm_min_us:
+            raise ConfigError("motor_outputs.pwm_max_us: must be above pwm_min_us")
+        ch = self.motor_outputs_channels
+        if len(ch) != 4 or len(set(ch)) != 4 or not all(1 <= c <= 32 for c in ch):
+            raise ConfigError(
+                f"motor_outputs.channels: {ch!r} must name four different outputs 1..32, "
+                "the outputs of motors 1, 2, 3, 4"
+            )
+        if not 0 < self.motor_outputs_stale_s <= 1.0:
+            raise ConfigError("motor_outputs.stale_s: must be in (0, 1] s")
         if self.reconnect_max_s < self.reconnect_min_s:
             raise ConfigError("reconnect_max_s: must not be below reconnect_min_s")
         return self
@@ -169,6 +187,12 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "signing_key_file": ("str", "none"),
     "signing_require": ("bool",),
     "signing_link_id": ("int",),
+    "motor_outputs_use": ("bool",),
+    "motor_outputs_channels": ("list[int]",),
+    "motor_outputs_pwm_min_us": ("float",),
+    "motor_outputs_pwm_max_us": ("float",),
+    "motor_outputs_stale_s": ("float",),
+    "motor_outputs_request": ("bool",),
     "stats_log_s": ("float",),
     "log_lines_per_s": ("float",),
 }
@@ -176,6 +200,7 @@ _WORDS = {
     "str": "a string",
     "none": "null",
     "list[str]": "a list of strings",
+    "list[int]": "a list of integers",
     "int": "an integer",
     "auto": "auto",
     "bool": "true or false",
@@ -198,6 +223,11 @@ def _coerce(key: str, value: Any) -> Any:
             return value
         if kind == "float" and isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
+        ints = isinstance(value, list) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        )
+        if kind == "list[int]" and ints:
+            return list(value)
         if kind == "list[str]":
             if isinstance(value, str):
                 return [value]
@@ -219,17 +249,22 @@ def from_mapping(data: dict[str, Any], base: DaemonConfig | None = None) -> Daem
     return DaemonConfig(**values)
 
 
+_GROUPS = {
+    "signing": "key_file, require, link_id",
+    "motor_outputs": "use, channels, pwm_min_us, pwm_max_us, stale_s, request",
+}
+
+
 def _flatten(data: dict[str, Any]) -> dict[str, Any]:
-    """``signing: {key_file: F, require: true}`` → ``signing_key_file``, ``signing_require``."""
+    """``signing: {key_file: F, require: true}`` → ``signing_key_file``, ``signing_require``;
+    ``motor_outputs: {use: true, ...}`` likewise."""
     out: dict[str, Any] = {}
     for key, value in data.items():
-        if str(key) == "signing":
+        if str(key) in _GROUPS:
             if not isinstance(value, dict):
-                raise ConfigError(
-                    f"signing: expected a mapping (key_file, require, link_id), got {value!r}"
-                )
+                raise ConfigError(f"{key}: expected a mapping ({_GROUPS[str(key)]}), got {value!r}")
             for sub, v in value.items():
-                out[f"signing_{str(sub).replace('-', '_')}"] = v
+                out[f"{key}_{str(sub).replace('-', '_')}"] = v
         else:
             out[key] = value
     return out

@@ -80,6 +80,14 @@ def statustext(event: Event) -> tuple[int, str]:
             severity, text = NOTICE, f"MAVLINK {str(d.get('reason', '?')).upper()}"
         elif status == "clock":
             severity, text = NOTICE, f"IMU TIME {str(d.get('reason', '?')).upper()}"
+        elif status == "outputs":
+            o = d.get("outputs") or {}
+            if o.get("path") == "outputs":
+                severity, text = INFO, "MOTOR OUTPUTS IN USE"
+            elif o.get("status") == "absent":
+                severity, text = NOTICE, "NO MOTOR OUTPUTS, IMU ONLY"
+            else:
+                severity, text = WARNING, "MOTOR OUTPUTS LOST, IMU ONLY"
         elif status == "source_changed":
             severity, text = WARNING, f"{d.get('from')} BAD, USING {d.get('source')}"
         else:

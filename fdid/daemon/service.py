@@ -31,6 +31,13 @@ from fdid.daemon.alertlog import AlertLog
 from fdid.daemon.config import DaemonConfig
 from fdid.daemon.framer import Frame, FrameScanner
 from fdid.daemon.link import Link
+from fdid.daemon.motorfeed import (
+    ACTUATOR_OUTPUT_STATUS,
+    MAV_DATA_STREAM_RC_CHANNELS,
+    OUTPUT_IDS,
+    SERVO_OUTPUT_RAW,
+    MotorFeed,
+)
 from fdid.daemon.notify import Notifier
 from fdid.daemon.outputs import (
     MAV_STATE_ACTIVE,
@@ -88,6 +95,8 @@ BAD_COUNTERS = (
     "imu_other_component",
     "decode_errors",
     "mavlink1_dropped",
+    "outputs_rejected",
+    "outputs_other_system",
 )
 
 
@@ -177,6 +186,11 @@ class Service:
         self.tracker = VehicleTracker(wanted, (own_sys, cfg.own_component_id))
         self.selector = ImuSelector(cfg.imu_source, cfg.source_probe_s)
         self.min_rate_hz = cfg.min_rate(pipeline.rate_hz)
+        # the motor outputs, where a bundle reads them (fdid.twopath)
+        self.motor_feed: MotorFeed | None = None
+        if getattr(pipeline, "wants_outputs", False) and cfg.motor_outputs_use:
+            self.motor_feed = MotorFeed(cfg, pipeline.rate_hz)
+        self.outputs_path: dict[str, Any] = {}  # the latest path change said (status, path)
         self.stream = StreamMonitor(
             self.min_rate_hz, cfg.rate_window_s, cfg.rate_grace_s, cfg.imu_timeout_s
         )
@@ -286,12 +300,51 @@ class Service:
             msg = self._decode(f)
             if msg is not None:
                 self._on_command_ack(msg, now)
+        elif mid in OUTPUT_IDS and self.motor_feed is not None:
+            self._on_outputs(f)
         elif mid == STATUSTEXT and now < self._refused_until:
             msg = self._decode(f)
             if msg is not None:
                 self._on_refusal_text(msg)
         else:
             self.counts["other"] += 1
+
+    def _on_outputs(self, f: Frame) -> None:
+        """A motor-output message: the watched vehicle's go to the feed, others are counted."""
+        v = self.tracker.vehicle
+        if v is None:
+            self.counts["outputs_before_vehicle"] += 1
+            return
+        if f.system_id != v.system_id or f.component_id != v.component_id:
+            self.counts["outputs_other_system"] += 1
+            return
+        msg = self._decode(f)
+        if msg is None or self.motor_feed is None:
+            return
+        why = self.motor_feed.push(f.msg_id, msg)
+        if why is not None:
+            self.counts["outputs_rejected"] += 1
+            self._first_bad_note("outputs_rejected", why)
+
+    def _on_path_changes(self) -> None:
+        """Which models decide, said once per change: log, STATUSTEXT, a ``stream`` event."""
+        for c in self.pipeline.take_changes():
+            feed = self.motor_feed
+            detail = {
+                "status": c.status,
+                "path": c.path,
+                "reason": c.reason,
+                "source": feed.source if feed else None,
+                "rate_hz": round(feed.rate_hz, 1) if feed else 0.0,
+                "required_hz": round(feed.min_rate_hz, 1) if feed else 0.0,
+            }
+            self.outputs_path = detail
+            if c.path == "outputs":
+                log.info("motor outputs in use (%s at %.0f Hz): the outputs models decide",
+                         detail["source"], detail["rate_hz"])  # fmt: skip
+            else:
+                log.warning("%s: the IMU-only models decide", c.reason)
+            self.emit(Event("stream", c.time_usec, detail={"status": "outputs", "outputs": detail}))
 
     def _decode(self, f: Frame) -> Any:
         try:
@@ -325,9 +378,15 @@ class Service:
         verdict = self.time_guard.push(sample.time_usec, now, sample)
         if verdict.what != tg.PASS:
             self._on_time_verdict(verdict)
+        feed = self.motor_feed
         for s in verdict.samples:
             self.last_time_usec = s.time_usec
-            events = self.pipeline.push(s)
+            if feed is None:
+                events = self.pipeline.push(s)
+            else:
+                events = self.pipeline.push(s, feed.at(s.time_usec))
+                if self.pipeline.changes:
+                    self._on_path_changes()
             if events:
                 self._on_pipeline_events(events)
 
@@ -349,6 +408,8 @@ class Service:
                 len(v.samples),
             )
             self.pipeline.reset()
+            if self.motor_feed is not None:
+                self.motor_feed.reset()
             self._alert_open = False
             detail = {"status": "clock", "reason": what, "jump_s": round(jump_s, 6)}
             self.emit(Event("stream", v.to_usec, detail=detail))
@@ -734,6 +795,8 @@ class Service:
         self._imu_id = IMU_MSG_IDS[name]
         # from now on the scanner need not CRC-check (or return) frames of other ids
         used = (HEARTBEAT, COMMAND_ACK, EXTENDED_SYS_STATE, STATUSTEXT, self._imu_id)
+        if self.motor_feed is not None:
+            used += tuple(OUTPUT_IDS)
         self.scanner.used_ids = frozenset(used)
         v = self.tracker.vehicle
         log.info(
@@ -806,6 +869,7 @@ class Service:
         if self._imu_id is not None:
             for action in self.stream.poll(now):
                 self._on_stream_action(action, now)
+            self._poll_outputs(now)
         if self._waiting:
             self._release_waiting(now)
         if self._pending_ack is not None and now >= self._pending_ack[0]:
@@ -817,6 +881,37 @@ class Service:
         self._log_bad(now)
         self._update_state(now)
         self.notifier.watchdog(now)
+
+    def _poll_outputs(self, now: float) -> None:
+        """Ask for the motor outputs at the model's rate while they are missing or slow (after
+        the IMU's own request is answered: a COMMAND_ACK does not say which message it is for)."""
+        feed = self.motor_feed
+        v = self.tracker.vehicle
+        if feed is None or v is None or self.link is None or not self.cfg.motor_outputs_request:
+            return
+        if feed.rate_hz >= feed.min_rate_hz:
+            feed.satisfied()
+            return
+        if self._pending_ack is not None or self.counts["imu"] == 0 or not feed.should_request(now):
+            return
+        msg_id = (
+            ACTUATOR_OUTPUT_STATUS if feed.source == "ACTUATOR_OUTPUT_STATUS" else SERVO_OUTPUT_RAW
+        )
+        target = (v.system_id, v.component_id)
+        interval_us = 1e6 / self.pipeline.rate_hz
+        self.link.write(
+            self.outputs.command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+        )
+        rate = round(self.pipeline.rate_hz)
+        self.link.write(self.outputs.request_data_stream(target, MAV_DATA_STREAM_RC_CHANNELS, rate))
+        self.counts["output_requests"] += 1
+        log.info(
+            "motor outputs at %.1f Hz; asking vehicle %d for %s at %g Hz",
+            feed.rate_hz,
+            v.system_id,
+            OUTPUT_IDS[msg_id],
+            self.pipeline.rate_hz,
+        )
 
     def _on_stream_action(self, action: str, now: float) -> None:
         src, rate = self.selector.source, self.stream.last_rate

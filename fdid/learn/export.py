@@ -75,6 +75,16 @@ def _parity(module: torch.nn.Module, path: Path, x: np.ndarray) -> float:
     return float(np.max(np.abs(want - got)))
 
 
+# what the daemon pairs with each IMU sample (fdid.motor_outputs), as the training data had it
+OUTPUTS_INPUT = {
+    "messages": ["SERVO_OUTPUT_RAW", "ACTUATOR_OUTPUT_STATUS"],
+    "motors": [1, 2, 3, 4],
+    "scale": "(pulse - pwm_min_us) / (pwm_max_us - pwm_min_us), clipped to 0..1",
+    "pairing": "the latest outputs at or before each IMU sample, in vehicle time",
+    "stale_s": 0.1,
+}
+
+
 def export(ckpt: Path, out: Path, command: str = "") -> dict:
     """Write the bundle; return its manifest."""
     cfg, state, ae, net, parity = load_checkpoint(ckpt)
@@ -102,6 +112,7 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
                 f"(> {PARITY_TOL:g}); bundle not written"
             )
     meta = state.get("meta", {})
+    outputs = "outputs" in dc.channels
     manifest = {
         "format": FORMAT,
         "fdid_version": __version__,
@@ -111,7 +122,10 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "window": dc.window,
             "stride": dc.stride,
             "source": dc.source,
-            "units": "SI: accel m/s², gyro rad/s, mag gauss; body axes FRD",
+            "units": "SI: accel m/s², gyro rad/s, mag gauss; body axes FRD"
+            + ("; outputs: each motor's command 0..1 of its PWM range" if outputs else ""),
+            "inputs": ["imu", "outputs"] if outputs else ["imu"],
+            **({"outputs": OUTPUTS_INPUT} if outputs else {}),
         },
         "normalisation": state["normalisation"],
         "detector": {

@@ -1,0 +1,126 @@
+"""The watched vehicle's motor outputs, off the link: decoded, checked, paired with IMU samples,
+their rate measured and asked for (issue "Motor outputs"; :mod:`fdid.motor_outputs` does the
+scaling and the pairing).
+
+The first output message seen of the vehicle (``SERVO_OUTPUT_RAW`` port 0, else
+``ACTUATOR_OUTPUT_STATUS``) is the one used; the other is counted unused. Outputs arriving slower
+than ``min_rate_hz`` count as missing: the models were trained on outputs at the IMU rate, and a
+staircase of slow ones is no such input.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter, deque
+from typing import Any
+
+from fdid.daemon.config import DaemonConfig
+from fdid.motor_outputs import (
+    OutputAligner,
+    OutputDecodeError,
+    OutputMap,
+    from_actuator_output_status,
+    from_servo_output_raw,
+)
+
+log = logging.getLogger(__name__)
+
+SERVO_OUTPUT_RAW, ACTUATOR_OUTPUT_STATUS = 36, 375
+OUTPUT_IDS = {
+    SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW",
+    ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS",
+}
+MAV_DATA_STREAM_RC_CHANNELS = 3  # ArduPilot's SRn_RC_CHAN group carries SERVO_OUTPUT_RAW
+RATE_WINDOW_S = 1.0  # the outputs' rate is measured over this much vehicle time
+REQUEST_EVERY_S = 5.0  # at most one rate request this often ...
+MAX_REQUESTS = 3  # ... and this many while the outputs stay slow
+
+
+class MotorFeed:
+    """Output messages of the vehicle in (:meth:`push`), the outputs of an IMU time out
+    (:meth:`at`)."""
+
+    def __init__(self, cfg: DaemonConfig, model_rate_hz: float) -> None:
+        self.omap = OutputMap(
+            tuple(cfg.motor_outputs_channels),
+            cfg.motor_outputs_pwm_min_us,
+            cfg.motor_outputs_pwm_max_us,
+        )
+        self.aligner = OutputAligner(cfg.motor_outputs_stale_s)
+        self.min_rate_hz = 0.9 * model_rate_hz
+        self.model_rate_hz = model_rate_hz
+        self.source: str | None = None
+        self.counts: Counter[str] = Counter()
+        self._recent: deque[int] = deque()  # vehicle µs of the latest accepted outputs
+        self._reference_usec = 0  # the latest IMU time, to unwrap SERVO_OUTPUT_RAW's uint32
+        self._requests = 0
+        self._next_request = 0.0
+
+    @property
+    def rate_hz(self) -> float:
+        """Outputs a second over the last ``RATE_WINDOW_S`` of their vehicle time."""
+        r = self._recent
+        if len(r) < 2 or r[-1] == r[0]:
+            return 0.0
+        return (len(r) - 1) * 1e6 / (r[-1] - r[0])
+
+    def push(self, msg_id: int, msg: Any) -> str | None:
+        """One output message of the watched vehicle; the reason it was not used, if so."""
+        name = OUTPUT_IDS[msg_id]
+        if self.source is None:
+            self.source = name
+            log.info("motor outputs: %s of the vehicle", name)
+        if name != self.source:
+            self.counts["outputs_unused"] += 1
+            return None
+        try:
+            if msg_id == SERVO_OUTPUT_RAW:
+                s = from_servo_output_raw(msg, self.omap, self._reference_usec)
+            else:
+                s = from_actuator_output_status(msg, self.omap)
+        except OutputDecodeError as e:
+            self.counts["outputs_rejected"] += 1
+            return str(e)
+        except (AttributeError, TypeError, ValueError) as e:
+            self.counts["outputs_rejected"] += 1
+            return f"{name}: {e}"
+        n_dup, n_late = self.aligner.duplicates, self.aligner.late
+        self.aligner.push(s)
+        if self.aligner.duplicates > n_dup or self.aligner.late > n_late:
+            self.counts["outputs_duplicate_or_late"] += 1
+            return None
+        self.counts["outputs"] += 1
+        r = self._recent
+        if not r or s.time_usec > r[-1]:
+            r.append(s.time_usec)
+        while r and r[-1] - r[0] > RATE_WINDOW_S * 1e6:
+            r.popleft()
+        return None
+
+    def at(self, imu_usec: int) -> tuple[float, ...] | None:
+        """The motor commands to pair with the IMU sample at ``imu_usec`` (0..1 per motor), None
+        where missing, stale or arriving too slowly."""
+        self._reference_usec = imu_usec
+        s = self.aligner.at(imu_usec)
+        if s is None or self.rate_hz < self.min_rate_hz:
+            return None
+        return s.motors
+
+    def reset(self) -> None:
+        """A vehicle reboot or a clock jump: earlier outputs are on another clock."""
+        self.aligner.reset()
+        self._recent.clear()
+
+    def should_request(self, now: float) -> bool:
+        """Time to ask for the outputs at the model's rate (they are missing or slow)."""
+        if self.rate_hz >= self.min_rate_hz or now < self._next_request:
+            return False
+        if self._requests >= MAX_REQUESTS:
+            return False
+        self._requests += 1
+        self._next_request = now + REQUEST_EVERY_S
+        return True
+
+    def satisfied(self) -> None:
+        """The outputs come at the rate needed: a later slow-down may be asked about again."""
+        self._requests = 0

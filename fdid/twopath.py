@@ -1,0 +1,128 @@
+"""Two model paths side by side: the motor-outputs bundle while the vehicle's outputs come in, the
+IMU-only bundle whenever they do not (issue "Motor outputs"; docs/daemon.md, "Motor outputs").
+
+Both pipelines see every IMU sample, so either can decide at once: the one in use runs its models,
+the other only keeps its window filled. The IMU path never waits for the outputs. The outputs
+path takes over once it holds a whole window of outputs (so a flapping stream does not switch
+back and forth faster than a window), and hands back at the first sample whose outputs are
+missing or stale. Each change is a :class:`PathChange` for the daemon to say once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from fdid.events import Event
+from fdid.imu import ImuSample
+from fdid.pipeline import Pipeline
+
+IMU, OUTPUTS = "imu", "outputs"
+ABSENT_AFTER_S = 2.0  # no outputs this long after the first sample: said once
+
+
+@dataclass(frozen=True)
+class PathChange:
+    """The path that decides from ``time_usec`` on, and why (``status``: ``in_use``, ``lost``,
+    ``absent``)."""
+
+    time_usec: int
+    path: str
+    status: str
+    reason: str
+
+
+class TwoPathPipeline:
+    """A :class:`Pipeline` look-alike over an IMU-only and a motor-outputs pipeline."""
+
+    def __init__(self, imu: Pipeline, outputs: Pipeline) -> None:
+        if imu.needs_outputs or not outputs.needs_outputs:
+            raise ValueError("TwoPathPipeline: an IMU-only and a motor-outputs pipeline")
+        if imu.rate_hz != outputs.rate_hz:
+            raise ValueError("TwoPathPipeline: the two bundles must have the same rate")
+        self.imu = imu
+        self.outputs = outputs
+        self.path = IMU
+        self.changes: list[PathChange] = []
+        self.counts = {"outputs_missing": 0, "switches": 0}
+        self._first_usec: int | None = None
+        self._last_usec = 0
+        self._absent_said = False
+
+    # what the service reads, as of Pipeline
+    @property
+    def rate_hz(self) -> float:
+        return self.imu.rate_hz
+
+    @property
+    def channels(self) -> tuple[int, ...]:
+        return tuple(sorted(set(self.imu.channels) | set(self.outputs.channels)))
+
+    @property
+    def needs_outputs(self) -> bool:
+        return False  # it runs without them
+
+    @property
+    def wants_outputs(self) -> bool:
+        return True
+
+    @property
+    def bundle(self) -> Any:  # the bundle deciding now
+        return self._active.bundle
+
+    @property
+    def state(self) -> str:
+        return self._active.state
+
+    @property
+    def last_score(self) -> float | None:
+        return self._active.last_score
+
+    @property
+    def stats(self) -> dict[str, int]:
+        out = dict(self.imu.stats)
+        out.update({f"outputs_{k}": v for k, v in self.outputs.stats.items()})
+        out.update(self.counts)
+        return out
+
+    @property
+    def _active(self) -> Pipeline:
+        return self.outputs if self.path == OUTPUTS else self.imu
+
+    def take_changes(self) -> list[PathChange]:
+        out, self.changes = self.changes, []
+        return out
+
+    def reset(self) -> None:
+        self.imu.reset()
+        self.outputs.reset()
+        if self.path == OUTPUTS:  # a new flight starts on the IMU until outputs fill a window
+            self._switch(IMU, "lost", "the pipeline restarted", self.imu, self._last_usec)
+        self._first_usec = None
+
+    def push(self, sample: ImuSample, motors: tuple[float, ...] | None = None) -> list[Event]:
+        t = self._last_usec = sample.time_usec
+        if self._first_usec is None:
+            self._first_usec = t
+        if motors is None:
+            self.counts["outputs_missing"] += 1
+            if self.path == OUTPUTS:
+                self._switch(IMU, "lost", "motor outputs missing or stale", self.imu, t)
+            self.outputs.reset()  # its window would hold a gap
+        events = self.imu.push(sample, infer=self.path == IMU)
+        if motors is not None:
+            events += self.outputs.push(sample, motors, infer=self.path == OUTPUTS)
+            if self.path == IMU and self.outputs.full():
+                self._switch(OUTPUTS, "in_use", "a whole window of motor outputs", self.outputs, t)
+        waited = t - self._first_usec > ABSENT_AFTER_S * 1e6
+        if self.path == IMU and not self._absent_said and waited:
+            self._absent_said = True
+            self.changes.append(PathChange(t, IMU, "absent", "no motor outputs from the vehicle"))
+        return events
+
+    def _switch(self, path: str, status: str, reason: str, to: Pipeline, t: int) -> None:
+        self.path = path
+        self._absent_said = True  # said by this change
+        self.counts["switches"] += 1
+        to.restart_decision()
+        self.changes.append(PathChange(t, path, status, reason))
