@@ -74,6 +74,7 @@ def _one(flight):
 
 def run(args: argparse.Namespace) -> int:
     from fdid.bundle import load_bundle
+    from fdid.bundles import OUTPUT_MESSAGES, needs_outputs, outputs_bundle_dir
     from fdid.dataset import load_campaign
     from fdid.evaluation import figures, metrics, report
 
@@ -84,11 +85,20 @@ def run(args: argparse.Namespace) -> int:
     if names and not args.train_data:
         raise ConfigError("--baselines needs --train-data DIR (they are supervised)")
     bundle = load_bundle(args.models)
+    outputs_dir = outputs_bundle_dir(args.models) if not needs_outputs(bundle) else None
     t0 = time.monotonic()
     src = bundle.manifest["input"].get("source", "auto")
     folders = [f for d in args.data for f in data_folders(d)]
     loaded = [f for d in folders for f in load_campaign(d, bundle.rate_hz, src, args.workers)]
     test, skipped = split_too_slow(loaded, MIN_RATE_SHARE * bundle.rate_hz, src)
+    if needs_outputs(bundle):  # an outputs bundle alone: only the flights that recorded them
+        test, no_outputs = split_without_outputs(test)
+        skipped += no_outputs
+        if not test:
+            raise DataError(
+                f"{args.models}: this bundle reads the motor outputs ({OUTPUT_MESSAGES}) and none "
+                f"of the {len(no_outputs)} recordings has them; evaluate an IMU-only bundle"
+            )
     for s in skipped:
         log.warning("skipped %s: %s", s["file"], s["reason"])
     if not test:
@@ -100,16 +110,7 @@ def run(args: argparse.Namespace) -> int:
     overlap = sorted({f.campaign for f in test} & trained_on)
     if overlap:
         raise DataError(f"test campaign(s) {', '.join(overlap)} were used for training")
-    workers = args.workers or os.cpu_count() or 1
-    log.info("evaluating %d flights on %d workers", len(test), workers)
-    outcomes = []
-    with ProcessPoolExecutor(
-        workers, initializer=_init, initargs=(args.models, not args.ungated)
-    ) as ex:
-        for k, o in enumerate(ex.map(_one, test, chunksize=2), 1):
-            outcomes.append(o)
-            if k % 50 == 0 or k == len(test):
-                log.info("evaluated %d/%d flights (%.0f s)", k, len(test), time.monotonic() - t0)
+    outcomes = _evaluate(args.models, test, not args.ungated, args.workers, t0)
     summary = metrics.summarise(outcomes)
     out = Path(args.report)
     out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +137,32 @@ def run(args: argparse.Namespace) -> int:
         "skipped": skipped,
         "seconds": round(time.monotonic() - t0, 1),
     }
-    report.write(out, summary, meta, baselines)
+    paths = None
+    if outputs_dir is not None:
+        with_out, _ = split_without_outputs(test)
+        meta["outputs_models"] = str(outputs_dir)
+        out_trained = set(load_bundle(outputs_dir).manifest["training"].get("data", []))
+        out_overlap = sorted({f.campaign for f in with_out} & out_trained)
+        if out_overlap:
+            raise DataError(
+                f"test campaign(s) {', '.join(out_overlap)} were used to train {outputs_dir}"
+            )
+        if with_out:
+            log.info("the motor-outputs bundle %s on the %d flights with outputs", outputs_dir,
+                     len(with_out))  # fmt: skip
+            out_outcomes = _evaluate(str(outputs_dir), with_out, not args.ungated, args.workers, t0)
+            out_summary = metrics.summarise(out_outcomes)
+            out_summary["identification"].pop("confusion_at_300ms")
+            imu_same = [o for o, f in zip(outcomes, test, strict=True) if f.has_outputs]
+            imu_summary = metrics.summarise(imu_same) if len(imu_same) < len(test) else summary
+            imu_summary["identification"].pop("confusion_at_300ms", None)
+            paths = {"imu": imu_summary, "outputs": out_summary}
+            report.write(out / "outputs", out_summary, {**meta, "models": str(outputs_dir)}, None)
+            for what, value, ok in report.checks(out_summary, outputs=True):
+                log.info("outputs: %-32s %s %s", what, value, "ok" if ok else "NOT MET")
+        else:
+            log.warning("no flight recorded the motor outputs: %s not evaluated", outputs_dir)
+    report.write(out, summary, meta, baselines, paths)
     for what, value, ok in report.checks(summary):
         verdict = "n/a" if value.startswith("n/a") else "ok" if ok else "NOT MET"
         log.info("%-32s %s %s", what, value, verdict)
@@ -149,6 +175,38 @@ def run(args: argparse.Namespace) -> int:
         )
     log.info("report written to %s", out)
     return 0
+
+
+def _evaluate(models: str, flights: list, gate: bool, workers: int | None, t0: float) -> list:
+    """Each flight through the bundle at ``models`` as the daemon would, in worker processes."""
+    workers = workers or os.cpu_count() or 1
+    log.info("evaluating %d flights on %d workers", len(flights), workers)
+    outcomes = []
+    with ProcessPoolExecutor(workers, initializer=_init, initargs=(models, gate)) as ex:
+        for k, o in enumerate(ex.map(_one, flights, chunksize=2), 1):
+            outcomes.append(o)
+            if k % 50 == 0 or k == len(flights):
+                log.info("evaluated %d/%d flights (%.0f s)", k, len(flights), time.monotonic() - t0)
+    return outcomes
+
+
+def split_without_outputs(flights: list) -> tuple[list, list[dict]]:
+    """(flights that recorded the motor outputs, the others as skipped entries)."""
+    keep = [f for f in flights if f.has_outputs]
+    skipped = [
+        {
+            "flight": f.name,
+            "campaign": f.campaign,
+            "file": f.tlog.name if f.tlog is not None else f.name,
+            "reason": "no motor outputs in the recording",
+            "what_to_set": "stream SERVO_OUTPUT_RAW (ArduPilot SRn_RC_CHAN) or "
+            "ACTUATOR_OUTPUT_STATUS (PX4) at the IMU's rate",
+            "labelled": f.labelled,
+        }
+        for f in flights
+        if not f.has_outputs
+    ]
+    return keep, skipped
 
 
 def data_folders(path: str | Path) -> list[Path]:

@@ -15,6 +15,35 @@ TARGETS = [  # (label, path in the summary, comparison, value)
 ]
 
 
+# the motor-outputs path's targets (issue "Motor outputs")
+OUTPUTS_TARGETS = [
+    ("delay median (ms)", ("detection", "delay_ms_median"), "<=", 30.0),
+    ("delay p95 (ms)", ("detection", "delay_ms_p95"), "<=", 100.0),
+    ("false alarms per flight-hour", ("detection", "false_alarms_per_flight_hour"), "<=", 0.1),
+    ("identification at 100 ms", ("identification", "accuracy_at_100ms"), ">=", 0.95),
+    ("identification at 300 ms", ("identification", "accuracy_at_300ms"), ">=", 0.99),
+]
+SIDE_BY_SIDE = [  # (label, path in the summary, digits)
+    ("flights", ("flights",), 4),
+    ("normal flight-hours", ("normal_flight_hours",), 4),
+    ("window ROC-AUC", ("detection", "window_roc_auc"), 4),
+    ("propeller losses detected", ("detection", "prop_loss_detected"), 4),
+    ("of", ("detection", "prop_loss_flights"), 4),
+    ("delay median (ms)", ("detection", "delay_ms_median"), 4),
+    ("delay p95 (ms)", ("detection", "delay_ms_p95"), 4),
+    ("delay max (ms)", ("detection", "delay_ms_max"), 4),
+    ("false alarms", ("detection", "false_alarms"), 4),
+    ("false alarms per flight-hour", ("detection", "false_alarms_per_flight_hour"), 3),
+    ("identification at 100 ms", ("identification", "accuracy_at_100ms"), 4),
+    ("identification at 200 ms", ("identification", "accuracy_at_200ms"), 4),
+    ("identification at 300 ms", ("identification", "accuracy_at_300ms"), 4),
+    ("identification at 500 ms", ("identification", "accuracy_at_500ms"), 4),
+    ("partial ≥ 50 %: detected", ("partial_ge_50pct", "detected"), 4),
+    ("partial ≥ 50 %: motor named", ("partial_ge_50pct", "motor_named"), 4),
+    ("partial ≥ 50 %: flights", ("partial_ge_50pct", "flights"), 4),
+]
+
+
 def _get(d: dict, path: tuple[str, ...]):
     for k in path:
         d = d.get(k) if isinstance(d, dict) else None
@@ -29,9 +58,11 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
-def checks(summary: dict) -> list[tuple[str, str, bool]]:
+def checks(summary: dict, outputs: bool = False) -> list[tuple[str, str, bool]]:
+    """(what, measured with its target, met) for the IMU path's targets, or with ``outputs``
+    the motor-outputs path's."""
     rows = []
-    for label, path, op, target in TARGETS:
+    for label, path, op, target in OUTPUTS_TARGETS if outputs else TARGETS:
         v = _get(summary, path)
         ok = v is not None and (v >= target if op == ">=" else v <= target)
         rows.append((label, f"{_fmt(v)} (target {op} {target:g})", bool(ok)))
@@ -52,26 +83,92 @@ def checks(summary: dict) -> list[tuple[str, str, bool]]:
                 p["detected"] >= 0.95 * p["flights"],
             )
         )
+        share = 0.95 if outputs else 0.9
         rows.append(
             (
                 "partial ≥ 50 %: motor named",
-                f"{p['motor_named']}/{p['flights']} (target ≥ 90 %)",
-                p["motor_named"] >= 0.9 * p["flights"],
+                f"{p['motor_named']}/{p['flights']} (target ≥ {100 * share:.0f} %)",
+                p["motor_named"] >= share * p["flights"],
+            )
+        )
+    mild = [r for r in summary.get("partial_all", []) if r["thrust_factor"] == "(0.5, 0.7]"]
+    if outputs and mild and mild[0]["flights"]:
+        r = mild[0]
+        rows.append(
+            (
+                "partial 30-50 % detected",
+                f"{r['detected']}/{r['flights']} (target ≥ 80 %)",
+                r["detected"] >= 0.8 * r["flights"],
             )
         )
     return rows
 
 
-def write(report_dir: Path, summary: dict, meta: dict, baselines: dict | None) -> None:
+def side_by_side(columns: dict[str, dict]) -> list[str]:
+    """Markdown lines: one row per figure, one column per path's summary."""
+    names = list(columns)
+    lines = [
+        "| what | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for label, path, digits in SIDE_BY_SIDE:
+        vals = [_fmt(_get(columns[n], path), digits) for n in names]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    return lines
+
+
+def write(
+    report_dir: Path,
+    summary: dict,
+    meta: dict,
+    baselines: dict | None,
+    paths: dict[str, dict] | None = None,
+) -> None:
+    """report.json and report.md; ``paths``: with a motor-outputs bundle, each path's summary
+    by name (``imu``, ``outputs``), shown side by side with the outputs path's own targets."""
     report_dir.mkdir(parents=True, exist_ok=True)
+    outputs = (paths or {}).get("outputs")
+    out_checks = checks(outputs, True) if outputs else []
     doc = {
         "meta": meta,
         "summary": summary,
         "baselines": baselines,
         "checks": [{"what": a, "value": b, "met": c} for a, b, c in checks(summary)],
+        **({"paths": paths} if paths else {}),
+        **(
+            {"outputs_checks": [{"what": a, "value": b, "met": c} for a, b, c in out_checks]}
+            if outputs
+            else {}
+        ),
     }
     (report_dir / "report.json").write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
-    (report_dir / "report.md").write_text(markdown(summary, meta, baselines))
+    md = markdown(summary, meta, baselines)
+    if paths and outputs:
+        md = _paths_section(paths, meta) + md
+    (report_dir / "report.md").write_text(md)
+
+
+def _paths_section(paths: dict[str, dict], meta: dict) -> str:
+    """The two paths on the same flights, first in the report."""
+    out = paths["outputs"]
+    lines = [
+        "# Both paths on the same flights",
+        "",
+        f"`imu`: the IMU-only bundle `{meta['models']}`; `outputs`: the motor-outputs bundle "
+        f"`{meta.get('outputs_models', '?')}` on the flights that recorded the outputs "
+        f"({out['flights']} of {paths['imu']['flights']}). The rest of this report is the IMU-only "
+        "path's; the outputs path's own report is in `outputs/`.",
+        "",
+        *side_by_side(paths),
+        "",
+        "Motor-outputs path, its targets:",
+        "",
+        "| what | measured | met |",
+        "|---|---|---|",
+        *[f"| {a} | {b} | {_met(b, c)} |" for a, b, c in checks(out, True)],
+        "",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def _plain(o):
@@ -189,12 +286,13 @@ def _label_lines(lab: dict | None, skipped: list[dict]) -> list[str]:
         )
     if skipped:
         out.append(
-            f"- Skipped, IMU too slow for the bundle: {len(skipped)}: "
+            "- Skipped (IMU too slow, or no motor outputs for a bundle that reads them): "
+            f"{len(skipped)}: "
             + "; ".join(f"`{k['file']}` ({k['reason']})" for k in skipped)
             + "."
         )
         hints = {k["what_to_set"] for k in skipped}
-        out += ["", *[f"  To log faster: {h}" for h in sorted(hints)]]
+        out += ["", *[f"  What to set: {h}" for h in sorted(hints)]]
     rows = lab["per_flight"]
     if rows and (len(rows) <= 30 or lab["unlabelled"]["flights"] or pf["flights"]):
         out += [
