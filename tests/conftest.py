@@ -234,3 +234,19 @@ def tiny_bundle(tiny_checkpoint: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny_bundle") / "bundle"
     assert main(["export", "--checkpoint", str(tiny_checkpoint), "--out", str(out)]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_outputs_bundle(tiny_campaign: Path, tmp_path_factory) -> Path:
+    """``fdid train`` + ``export`` of the tiny recipe with the motor outputs as channels."""
+    pytest.importorskip("torch")
+    from fdid.cli import main
+
+    d = tmp_path_factory.mktemp("tiny_outputs")
+    recipe = d / "recipe.yaml"
+    recipe.write_text(TINY_RECIPE.replace("data: {", "data: {channels: [accel, gyro, outputs], "))
+    ckpt, out = d / "checkpoint", d / "bundle"
+    args = ["train", "--data", str(tiny_campaign), "--out", str(ckpt), "--config", str(recipe)]
+    assert main([*args, "--workers", "2"]) == 0
+    assert main(["export", "--checkpoint", str(ckpt), "--out", str(out)]) == 0
+    return out

@@ -78,3 +78,39 @@ def test_alignment_with_jitter_duplicates_drops_and_a_stale_stream():
         a.push(OutputSample(t, (0.5,) * 4, "x"))
     a.push(OutputSample(1_000, (0.5,) * 4, "x"))  # older than anything kept
     assert a.late == 1
+
+
+def test_batch_pairing_is_the_aligners():
+    """pair_with_imu (datasets) gives what OutputAligner.at gives live, sample for sample."""
+    import numpy as np
+
+    from fdid.motor_outputs import pair_with_imu
+
+    rng = np.random.default_rng(1)
+    out_t = np.cumsum(rng.integers(3_000, 7_000, 200)) + 1_000_000
+    out_t = np.concatenate([out_t[:50], out_t[100:], [out_t[60]], [out_t[10]]])  # drop, dup
+    out_v = rng.random((len(out_t), 4))
+    imu_t = np.arange(900_000, int(out_t.max()) + 300_000, 5_000)
+    got = pair_with_imu(imu_t, out_t, out_v, stale_s=0.1)
+    aligner = OutputAligner(stale_s=0.1, keep=1000)
+    for t, v in zip(out_t.tolist(), out_v, strict=True):
+        aligner.push(OutputSample(int(t), tuple(v), "SERVO_OUTPUT_RAW"))
+    for k, t in enumerate(imu_t.tolist()):
+        s = aligner.at(int(t))
+        if s is None:
+            assert np.isnan(got[k]).all(), t
+        else:
+            assert tuple(got[k]) == s.motors, t
+    assert np.isnan(got[0]).all()  # before the first output
+    assert np.isnan(got[-1]).all()  # 300 ms after the last: stale
+    assert np.isnan(got).any(axis=1).sum() > 5  # the dropped stretch is longer than 0.1 s
+
+
+def test_a_uint32_series_is_unwrapped_across_the_wrap():
+    import numpy as np
+
+    from fdid.motor_outputs import unwrap_series
+
+    true = np.arange(WRAP_USEC - 20_000, WRAP_USEC + 20_000, 5_000, dtype=np.int64)
+    got = unwrap_series(true % WRAP_USEC, reference_usec=WRAP_USEC - 21_000)
+    assert got.tolist() == true.tolist()

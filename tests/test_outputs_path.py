@@ -1,0 +1,185 @@
+"""The motor-outputs path end to end with real (tiny, untrained) bundles: a models folder with an
+IMU-only bundle and an outputs bundle in ``outputs/``; the daemon's choice between them as the
+outputs come and go (each change said once, the IMU path never waiting); bad output messages
+counted and ignored; an outputs bundle refused where nothing could give it its input."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import split_tlog
+
+from fdid.bundles import load_models
+from fdid.daemon import config
+from fdid.daemon.cli_replay import Replay
+from fdid.daemon.testing import VehiclePacker
+from fdid.errors import BundleError
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+SERVO_OUTPUT_RAW = 36
+
+
+@pytest.fixture(scope="session")
+def tiny_models(tiny_bundle: Path, tiny_outputs_bundle: Path, tmp_path_factory) -> Path:
+    """A models folder: the IMU-only tiny bundle, the outputs one in ``outputs/``."""
+    d = tmp_path_factory.mktemp("models") / "models"
+    shutil.copytree(tiny_bundle, d)
+    shutil.copytree(tiny_outputs_bundle, d / "outputs")
+    return d
+
+
+def test_the_outputs_bundle_says_its_inputs_and_the_folder_loads_both(tiny_models: Path):
+    m = json.loads((tiny_models / "outputs" / "manifest.json").read_text())
+    assert m["input"]["inputs"] == ["imu", "outputs"]
+    assert m["input"]["channels"] == ["accel", "gyro", "outputs"]
+    assert json.loads((tiny_models / "manifest.json").read_text())["input"]["inputs"] == ["imu"]
+    models = load_models(tiny_models)
+    assert models.outputs is not None and models.outputs.channels[-4:] == [9, 10, 11, 12]
+    assert models.imu.channels == [0, 1, 2, 3, 4, 5]
+    assert load_models(tiny_models, use_outputs=False).outputs is None
+
+
+def test_an_outputs_bundle_alone_is_refused_with_what_to_do(
+    tiny_outputs_bundle: Path, tiny_bundle: Path, tmp_path: Path
+):
+    with pytest.raises(BundleError, match=r"reads the motor outputs.*IMU-only bundle"):
+        load_models(tiny_outputs_bundle)
+    d = tmp_path / "models"  # an IMU-only bundle where the outputs one belongs
+    shutil.copytree(tiny_bundle, d)
+    shutil.copytree(tiny_bundle, d / "outputs")
+    with pytest.raises(BundleError, match="must read the motor outputs"):
+        load_models(d)
+
+
+def test_replay_of_an_imu_only_recording_with_an_outputs_bundle_alone_exits_2(
+    tiny_outputs_bundle: Path, tmp_path: Path, capsys
+):
+    from fdid.cli import main
+
+    tlog = _fly_tlog(tmp_path, outputs="none")
+    rc = main(["replay", "--models", str(tiny_outputs_bundle), str(tlog)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "motor outputs" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def _fly_tlog(tmp_path: Path, outputs: str = "servo", fault: str = "2", seconds: float = 9) -> Path:
+    from firmware_sim.cli import main as sim_main
+
+    out = tmp_path / f"flight-{outputs}.tlog"
+    args = ["fly", "--mission", "hover", "--duration", str(seconds), "--seed", "5"]
+    args += ["--fault", fault, "--at", "6", "--outputs", outputs, "--record", str(out)]
+    assert sim_main(args) == 0
+    return out
+
+
+def _replay(models: Path, tlog: Path) -> tuple[Replay, list[dict]]:
+    from fdid.daemon.cli_run import load_pipeline
+
+    cfg = config.from_mapping({"models": str(models)})
+    out = io.StringIO()
+    replay = Replay(cfg, load_pipeline(cfg), out)
+    replay.feed_file(tlog)
+    return replay, [json.loads(line) for line in out.getvalue().splitlines()]
+
+
+def _outputs_events(events: list[dict]) -> list[dict]:
+    return [e["detail"]["outputs"] for e in events if e["detail"].get("status") == "outputs"]
+
+
+def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path):
+    replay, events = _replay(tiny_models, _fly_tlog(tmp_path))
+    said = _outputs_events(events)
+    assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs")]
+    assert said[0]["source"] == "SERVO_OUTPUT_RAW" and said[0]["rate_hz"] >= 190
+    pipe = replay.service.pipeline
+    assert pipe.path == "outputs" and pipe.stats["outputs_windows"] > 100
+    assert pipe.stats["windows"] == 0  # the IMU path kept its window, ran no model
+    assert all(e["detail"]["path"] == "outputs" for e in events if e["event"] != "stream")
+
+
+def test_without_outputs_the_imu_path_decides_and_says_so_once(tiny_models: Path, tmp_path):
+    replay, events = _replay(tiny_models, _fly_tlog(tmp_path, outputs="none"))
+    said = _outputs_events(events)
+    assert [(s["status"], s["path"]) for s in said] == [("absent", "imu")]
+    pipe = replay.service.pipeline
+    assert pipe.path == "imu" and pipe.stats["windows"] > 100
+    assert pipe.stats["outputs_windows"] == 0
+    assert all(e["detail"]["path"] == "imu" for e in events if e["event"] != "stream")
+
+
+def test_outputs_lost_and_back_switch_paths_once_each_and_lose_no_imu_sample(
+    tiny_models: Path, tmp_path: Path
+):
+    """SERVO_OUTPUT_RAW cut from 3.0 to 4.0 s of flight: the IMU path takes over at the first
+    sample without fresh outputs and hands back a window after they return."""
+    tlog = _fly_tlog(tmp_path)
+    records = split_tlog(tlog.read_bytes())
+    first = records[0][0]
+    cut = tmp_path / "cut.tlog"
+    with cut.open("wb") as f:
+        for ts, frame in records:
+            msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+            if msgid == SERVO_OUTPUT_RAW and 3.0e6 <= ts - first < 4.0e6:
+                continue
+            f.write(struct.pack(">Q", ts) + frame)
+    replay, events = _replay(tiny_models, cut)
+    said = _outputs_events(events)
+    assert [(s["status"], s["path"]) for s in said] == [
+        ("in_use", "outputs"),
+        ("lost", "imu"),
+        ("in_use", "outputs"),
+    ]
+    stream = [e for e in events if e["detail"].get("status") == "outputs"]
+    gap_s = (stream[2]["time_usec"] - stream[1]["time_usec"]) / 1e6
+    assert 0.9 < gap_s < 1.0 + 0.25 + 0.15  # the cut, a window to refill, the stale limit
+    pipe = replay.service.pipeline
+    # both paths saw every IMU sample; the IMU path ran its models only while it decided
+    assert (
+        pipe.imu.stats["samples"] == pipe.outputs.stats["samples"] + pipe.counts["outputs_missing"]
+    )
+    assert 0 < pipe.stats["windows"] < pipe.stats["outputs_windows"]
+
+
+def test_bad_output_messages_are_counted_and_never_used(tiny_models: Path):
+    """Another system's outputs, pulses out of range, NaN actuator values: counted, ignored."""
+    from fdid.daemon.cli_run import load_pipeline
+    from fdid.daemon.service import Service
+
+    cfg = config.from_mapping({"models": str(tiny_models), "alert_log": None})
+    svc = Service(cfg, load_pipeline(cfg))
+    car = VehiclePacker(system_id=1, component_id=1)
+    other = VehiclePacker(system_id=7, component_id=1)
+    m = car.m
+    now = 0.0
+    svc.handle_bytes(car.heartbeat(), now)
+    svc.handle_bytes(car.landed(True), now)
+    rng = np.random.default_rng(0)
+    t0 = 10_000_000
+    for k in range(600):
+        t = t0 + k * 5_000
+        now = k * 0.005
+        svc.handle_bytes(car.highres_imu(t, accel=(0, 0, -9.81 + rng.normal(0, 0.05))), now)
+        pulses = [1500 + int(rng.integers(-5, 5)) for _ in range(4)] + [0] * 12
+        if k < 300:
+            svc.handle_bytes(car.pack(m.MAVLink_servo_output_raw_message(t, 0, *pulses)), now)
+        else:  # only bad ones from here on: the IMU path takes over
+            svc.handle_bytes(other.pack(m.MAVLink_servo_output_raw_message(t, 0, *pulses)), now)
+            svc.handle_bytes(
+                car.pack(m.MAVLink_servo_output_raw_message(t, 0, 3000, *pulses[1:])), now
+            )
+            nan = [float("nan")] * 4 + [0.0] * 28
+            svc.handle_bytes(car.pack(m.MAVLink_actuator_output_status_message(t, 4, nan)), now)
+        svc.tick(now)
+    assert svc.counts["outputs_other_system"] == 300
+    assert svc.counts["outputs_rejected"] == 300  # the 3000 µs pulse; ACTUATOR_OUTPUT_STATUS unused
+    assert svc.motor_feed.counts["outputs_unused"] == 300
+    said = [e.detail["outputs"] for e in svc.events if e.detail.get("status") == "outputs"]
+    assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs"), ("lost", "imu")]
+    assert not [e for e in svc.events if e.event in ("fault", "anomaly")]
