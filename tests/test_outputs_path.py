@@ -183,3 +183,20 @@ def test_bad_output_messages_are_counted_and_never_used(tiny_models: Path):
     said = [e.detail["outputs"] for e in svc.events if e.detail.get("status") == "outputs"]
     assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs"), ("lost", "imu")]
     assert not [e for e in svc.events if e.event in ("fault", "anomaly")]
+
+
+def test_a_bin_log_with_rcou_replays_on_the_outputs_path(tiny_models: Path, tmp_path: Path):
+    """The sim flight as an ArduPilot .bin (RCOU in µs): replay streams RCOU as
+    SERVO_OUTPUT_RAW, so the outputs bundle decides as it did on the tlog."""
+    from fdid.recording import open_recording
+    from fdid.recording.writers import recording_to_bin
+
+    tlog = _fly_tlog(tmp_path)
+    rec = open_recording(tlog)
+    assert rec.motors is not None and rec.motors.unit == "pwm_us"
+    binlog = tmp_path / "flight.bin"
+    binlog.write_bytes(recording_to_bin(rec))
+    replay, events = _replay(tiny_models, binlog)
+    said = _outputs_events(events)
+    assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs")]
+    assert replay.service.pipeline.stats["outputs_windows"] > 100

@@ -2,7 +2,8 @@
 daemon's own message handling on a ``.bin`` or ``.ulg`` as on a tlog.
 
 The stream: ``HEARTBEAT`` at 1 Hz and at each arming change (the armed flag), where the log
-has a landed state ``EXTENDED_SYS_STATE`` at 5 Hz and at each change, and every sample of the
+has a landed state ``EXTENDED_SYS_STATE`` at 5 Hz and at each change, the motor outputs logged
+in µs (RCOU, PX4 ``actuator_outputs``) as ``SERVO_OUTPUT_RAW``, and every sample of the
 chosen IMU source as a ``HIGHRES_IMU`` (SI floats, as the log's own float32 samples), each frame
 stamped with its vehicle time. The IMU frames are built and CRC'd with numpy (a 10-minute 400 Hz
 log has a quarter of a million), the few others by pymavlink.
@@ -81,12 +82,16 @@ def _build(rec: Recording, source: str) -> tuple[np.ndarray, bytes, np.ndarray]:
         if rec.airborne is not None
         else np.zeros(0, np.int64)
     )
-    all_t = np.concatenate([t_hb, t_ess, t_imu])
-    kind = np.concatenate([np.zeros(len(t_hb)), np.ones(len(t_ess)), np.full(len(t_imu), 2)])
-    order = np.lexsort((kind, all_t))  # at one instant: state first, then the sample
+    t_srv, pulses = _servo_rows(rec, t0, t1)
+    all_t = np.concatenate([t_hb, t_ess, t_srv, t_imu])
+    kind = np.concatenate(
+        [np.zeros(len(t_hb)), np.ones(len(t_ess) + len(t_srv)), np.full(len(t_imu), 2)]
+    )
+    order = np.lexsort((kind, all_t))  # at one instant: state and outputs first, then the sample
     seq = np.empty(len(all_t), np.int64)
     seq[order] = np.arange(len(all_t)) % 256
-    imu_frames = _highres_frames(series.values, t_imu, seq[len(t_hb) + len(t_ess) :])
+    n_before = len(t_hb) + len(t_ess) + len(t_srv)
+    imu_frames = _highres_frames(series.values, t_imu, seq[n_before:])
     common = mav.common()
     m = common.MAVLink(None, SYSTEM_ID, COMPONENT_ID)
     armed = _state_at(rec.armed, t_hb, True)
@@ -104,6 +109,10 @@ def _build(rec: Recording, source: str) -> tuple[np.ndarray, bytes, np.ndarray]:
         m.seq = int(seq[len(t_hb) + k])
         landed = MAV_LANDED_STATE_IN_AIR if a else MAV_LANDED_STATE_ON_GROUND
         sparse.append(common.MAVLink_extended_sys_state_message(0, landed).pack(m))
+    for k, row in enumerate(pulses):
+        m.seq = int(seq[len(t_hb) + len(t_ess) + k])
+        t32 = int(t_srv[k]) % (1 << 32)  # a uint32, as the autopilot's
+        sparse.append(common.MAVLink_servo_output_raw_message(t32, 0, *row).pack(m))
     lengths = np.concatenate(
         [
             np.fromiter((len(f) for f in sparse), np.int64, len(sparse)),
@@ -131,6 +140,20 @@ def _build(rec: Recording, source: str) -> tuple[np.ndarray, bytes, np.ndarray]:
         k = j
     bounds = np.concatenate([[0], np.cumsum(lengths[order])])
     return all_t[order], b"".join(pieces), bounds
+
+
+def _servo_rows(rec: Recording, t0: int, t1: int) -> tuple[np.ndarray, list[list[int]]]:
+    """The log's motor outputs in µs (RCOU, PX4 actuator_outputs) as SERVO_OUTPUT_RAW rows of 16
+    outputs between t0 and t1; none for outputs logged normalised or not at all."""
+    mo = rec.motors
+    if mo is None or mo.unit != "pwm_us" or not len(mo.time_usec):
+        return np.zeros(0, np.int64), []
+    keep = (mo.time_usec >= t0) & (mo.time_usec <= t1)
+    vals = np.nan_to_num(mo.values[keep][:, :16], nan=0.0)
+    vals = np.clip(np.rint(vals), 0, 65535).astype(np.int64)
+    rows = np.zeros((len(vals), 16), np.int64)
+    rows[:, : vals.shape[1]] = vals
+    return mo.time_usec[keep].astype(np.int64), rows.tolist()
 
 
 def _highres_frames(values: np.ndarray, t: np.ndarray, seq: np.ndarray) -> np.ndarray:
