@@ -287,9 +287,7 @@ def _label_lines(lab: dict | None, skipped: list[dict]) -> list[str]:
     if skipped:
         out.append(
             "- Skipped (IMU too slow, or no motor outputs for a bundle that reads them): "
-            f"{len(skipped)}: "
-            + "; ".join(f"`{k['file']}` ({k['reason']})" for k in skipped)
-            + "."
+            f"{len(skipped)}: " + "; ".join(f"`{k['file']}` ({k['reason']})" for k in skipped) + "."
         )
         hints = {k["what_to_set"] for k in skipped}
         out += ["", *[f"  What to set: {h}" for h in sorted(hints)]]
