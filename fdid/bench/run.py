@@ -42,6 +42,7 @@ TARGETS = {
     "latency_median_ms": 100.0,
     "right_of_20": 19,
     "cpu_200hz_pct": 5.0,
+    "cpu_200hz_aggressive_pct": 10.0,
     "cpu_1000hz_pct": 25.0,
     "processing_p99_ms": 10.0,
     "rss_mb": 150.0,
@@ -51,6 +52,16 @@ TARGETS = {
 
 def _pct(values: list[float], q: float) -> float | None:
     return None if not values else float(np.percentile(np.asarray(values, np.float64), q))
+
+
+# with the motor-outputs bundle deciding (issue "Motor outputs")
+OUTPUTS_TARGETS = {"latency_median_ms": 60.0, "right_of_20": 20}
+
+
+def _windows(pipe: Any) -> int:
+    """Windows the models ran on, over both paths of a two-path pipeline."""
+    st = pipe.stats
+    return int(st.get("windows", 0)) + int(st.get("outputs_windows", 0))
 
 
 def _median_with_misses(values: list[float | None]) -> float | None:
@@ -137,16 +148,20 @@ def cpu_run(
     probe: Any = None,
     record: Path | None = None,
     daemon_args: list[str] | None = None,
+    mission: str = "hover",
 ) -> dict:
     """``probe(daemon, "start" | "end")``, if given, is called at both ends of the window;
-    ``record`` keeps the flight's tlog there; ``daemon_args`` go to ``fdid run``."""
+    ``record`` keeps the flight's tlog there; ``daemon_args`` go to ``fdid run``; ``mission``:
+    the fault-free flight's (hover; aggressive for the hardest manoeuvres, more windows
+    through the models)."""
     import shutil
 
     from fdid.bench.loopback import FlightSpec, cpu_seconds, fly
 
-    spec = FlightSpec(seed=11, motors=None, mission="hover", imu_hz=imu_hz,
+    spec = FlightSpec(seed=11, motors=None, mission=mission, imu_hz=imu_hz,
                       duration_s=warm_s + window_s + 1.5)  # fmt: skip
-    out: dict[str, Any] = {"imu_hz": imu_hz}
+    out: dict[str, Any] = {"imu_hz": imu_hz, "mission": mission}
+    tag = f"{imu_hz:g}" + ("" if mission == "hover" else f"-{mission}")
     statuses: list[str] = []
 
     def during(daemon: Any, vehicle: Any) -> None:
@@ -179,11 +194,16 @@ def cpu_run(
         out["memory_mb"] = {k: round(v, 1) for k, v in daemon.memory().items()}
         out["status_during_window"] = sorted(set(statuses[n0:] or statuses[-1:]))
 
-    r = fly(spec, models, work / f"cpu{imu_hz:g}", on_status=statuses.append, during=during,
+    r = fly(spec, models, work / f"cpu{tag}", on_status=statuses.append, during=during,
             record=record is not None, daemon_args=daemon_args)  # fmt: skip
     if record is not None and r.tlog is not None:
         shutil.copyfile(r.tlog, record)
-    log = (r.events, (work / f"cpu{imu_hz:g}" / "fdid-run.log").read_text(errors="replace"))
+    log = (r.events, (work / f"cpu{tag}" / "fdid-run.log").read_text(errors="replace"))
+    out["paths_said"] = [
+        e["detail"]["outputs"]["path"]
+        for e in r.events
+        if (e.get("detail") or {}).get("status") == "outputs"
+    ]
     m = re.search(r"stopped: (\d+) IMU samples, (\d+) events, (\d+) frames(?: \(and (\d+))?",
                   log[1])  # fmt: skip
     if m:
@@ -196,7 +216,7 @@ def cpu_run(
     out["peak_rss_mb"] = round(r.memory_mb.get("VmHWM", 0.0), 1)
     ps = out.get("cpu_pct_per_second", {})
     print(
-        f"  {imu_hz:5.0f} Hz: fdid run {out.get('cpu_pct')} % of a core over "
+        f"  {imu_hz:5.0f} Hz {mission}: fdid run {out.get('cpu_pct')} % of a core over "
         f"{out.get('window_s')} s (each second: median {ps.get('median')}, {ps.get('min')}.."
         f"{ps.get('max')}); {out.get('frames_per_s', '?')} frames/s in; the vehicle used "
         f"{out.get('vehicle_cpu_pct')} %; load {out.get('loadavg_1min')}; "
@@ -233,12 +253,11 @@ def processing_latency(
     import logging
     import socket
 
-    from fdid.bundle import load_bundle
+    from fdid.bundles import load_models
     from fdid.daemon import config as config_mod
     from fdid.daemon.alertlog import AlertLog
     from fdid.daemon.link import Link
     from fdid.daemon.service import Service
-    from fdid.pipeline import Pipeline
     from fdid.tlog import scan_frames
 
     root = logging.getLogger()
@@ -247,7 +266,7 @@ def processing_latency(
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root.handlers[:] = [handler]
     root.setLevel(logging.INFO)
-    bundle = load_bundle(models, threads=1, batch=1)
+    loaded = load_models(models, threads=1, batch=1)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
@@ -263,14 +282,14 @@ def processing_latency(
     perf = time.perf_counter
     try:
         for k, path in enumerate(tlogs * repeat):
-            pipe = Pipeline(bundle)
+            pipe = loaded.pipeline()
             log = AlertLog(work / f"latency{k}.jsonl")
             svc = Service(cfg, pipe, None, [timed], log)  # type: ignore[list-item]
             data = path.read_bytes()
             for msgid, start, end in scan_frames(data):
                 now = int.from_bytes(data[start - 8 : start], "big") / 1e6
                 frame = data[start:end]
-                n_ev, n_win = len(svc.events), pipe.stats["windows"]
+                n_ev, n_win = len(svc.events), _windows(pipe)
                 timed.first_write = None
                 t0 = perf()
                 svc.handle_bytes(frame, now, True)
@@ -280,7 +299,7 @@ def processing_latency(
                     assert timed.first_write is not None
                     alert_out_ms.append((timed.first_write - t0) * 1e3)
                     alert_all_ms.append((t1 - t0) * 1e3)
-                elif pipe.stats["windows"] > n_win:
+                elif _windows(pipe) > n_win:
                     window_ms.append((t1 - t0) * 1e3)
                 elif msgid == svc._imu_id:
                     imu_ms.append((t1 - t0) * 1e3)
@@ -340,7 +359,9 @@ def _r(v: float | None, nd: int = 1) -> float | None:
 
 # --- the table ---------------------------------------------------------------------------------
 def table(res: dict[str, Any]) -> str:
-    t = TARGETS
+    t = dict(TARGETS)
+    if res.get("outputs_bundle"):
+        t.update(OUTPUTS_TARGETS)
     e2e, cpu, proc = res["end_to_end"], res["cpu"], res["processing"]
     rows: list[tuple[str, str, str, bool | None]] = []
     n = e2e["flights"]
@@ -370,15 +391,20 @@ def table(res: dict[str, Any]) -> str:
             "motors right (last identification)",
             f"≥ {t['right_of_20']}/20",
             f"{e2e['right']}/{n} (first named right {e2e['first_right']}/{n}; "
-            f"no alert {e2e['missed']}; alerts before the onset {e2e['early_alerts']})",
+            f"no alert {e2e['missed']}; alerts before the onset {e2e['early_alerts']}; "
+            f"decided by {e2e.get('deciding_path') or '-'})",
             e2e["right"] >= need and n >= 20,
         )
     )
-    for hz, key in ((200, "cpu_200hz_pct"), (1000, "cpu_1000hz_pct")):
-        c = cpu.get(str(hz))
+    for hz, key, what in (
+        ("200", "cpu_200hz_pct", "200 Hz IMU stream, hover"),
+        ("1000", "cpu_1000hz_pct", "1000 Hz IMU stream, hover"),
+        ("200-aggressive", "cpu_200hz_aggressive_pct", "200 Hz, aggressive manoeuvres"),
+    ):
+        c = cpu.get(hz)
         rows.append(
             (
-                f"CPU of fdid run, {hz} Hz IMU stream (% of one core)",
+                f"CPU of fdid run, {what} (% of one core)",
                 f"≤ {t[key]:g} %",
                 "not run"
                 if c is None
@@ -463,12 +489,24 @@ def summarise_e2e(results: list[Any]) -> dict[str, Any]:
             "p99": _r(_pct(wire, 99), 2),
             "max": _r(max(wire) if wire else None, 2),
         },
+        "deciding_path": _deciding_paths(results),
         "right": sum(r.right for r in results),
         "first_right": sum(bool(r.truth) and r.first_identified == r.truth for r in results),
         "missed": sum(r.first_alert is None for r in results),
         "early_alerts": sum(len(r.early_alerts) for r in results),
         "per_flight": [r.as_dict() for r in results],
     }
+
+
+def _deciding_paths(results: list[Any]) -> dict[str, int]:
+    """How many flights' first alert each path decided (``detail.path`` of the daemon's event)."""
+    out: dict[str, int] = {}
+    for r in results:
+        first = next((e for e in r.events if e.get("event") in ("anomaly", "fault")), None)
+        if first is not None:
+            path = (first.get("detail") or {}).get("path", "?")
+            out[path] = out.get(path, 0) + 1
+    return out
 
 
 def _measure(models: Path, work: Path, args: argparse.Namespace, res: dict[str, Any]) -> list:
@@ -479,6 +517,9 @@ def _measure(models: Path, work: Path, args: argparse.Namespace, res: dict[str, 
     res["cpu"] = {
         str(int(hz)): cpu_run(models, work, hz, 3.0, args.cpu_window) for hz in (200, 1000)
     }
+    res["cpu"]["200-aggressive"] = cpu_run(
+        models, work, 200, 3.0, args.cpu_window, mission="aggressive"
+    )
     print("(c) processing latency, packet in → alert out")
     tlogs = [r.tlog for r in flights if r.tlog is not None and r.tlog.is_file()]
     res["processing"] = processing_latency(models, tlogs, work)
@@ -505,7 +546,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench: error: {problem}", file=sys.stderr)
         return 2
     models = models.resolve()
-    res: dict[str, Any] = {"environment": environment(models), "targets": TARGETS}
+    from fdid.bundles import outputs_bundle_dir
+
+    outputs = outputs_bundle_dir(models) is not None
+    targets = {**TARGETS, **(OUTPUTS_TARGETS if outputs else {})}
+    res: dict[str, Any] = {
+        "environment": environment(models),
+        "targets": targets,
+        "outputs_bundle": outputs,
+    }
     print(f"bench: bundle {models} (manifest sha256 {res['environment']['bundle_sha256'][:12]}…), "
           f"{res['environment']['cores']} cores, load {os.getloadavg()[0]:.2f}")  # fmt: skip
     tmp = None if args.keep else tempfile.TemporaryDirectory(prefix="fdid-bench-")
