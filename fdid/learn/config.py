@@ -27,6 +27,7 @@ class DataConfig:
     detector_stride: int = 4  # subsampling of normal windows for autoencoder training
     max_normal_windows: int = 60000
     classify_after_s: float = 0.6  # classifier windows end within this long after onset
+    classify_from_s: float = 0.02  # ... and no sooner (they hold almost no fault before)
     partial_max_factor: float = 0.7  # partial losses milder than this are not a class example
     none_share: float = 0.5  # share of "no fault" windows in the classifier's training set
     none_weight: float = 0.5  # share of the classifier's loss weight on "no fault"
@@ -150,6 +151,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(f"data.channels: {e}") from None
     if cfg.data.window < 8 or cfg.data.stride < 1 or cfg.data.classify_stride < 1:
         raise ConfigError("data.window must be ≥ 8, data.stride and data.classify_stride ≥ 1")
+    if not 0 <= cfg.data.classify_from_s < cfg.data.classify_after_s:
+        raise ConfigError("data.classify_from_s must be in [0, classify_after_s)")
     if cfg.data.early_repeats < 0 or cfg.data.early_s < 0:
         raise ConfigError("data.early_repeats and data.early_s must be ≥ 0")
     hn = cfg.hard_negatives

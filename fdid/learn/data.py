@@ -14,8 +14,6 @@ from fdid.dataset import FlightData
 from fdid.learn.config import DataConfig
 from fdid.windows import channel_indices
 
-CLASSIFY_FROM_S = 0.02  # windows ending this soon after onset hold almost no fault yet
-
 
 def normal_windows(
     flights: list[FlightData], cfg: DataConfig, stride: int
@@ -72,7 +70,8 @@ def classifier_windows(
     rng: np.random.Generator,
     classes: tuple[FaultClass, ...] = DEFAULT_CLASSES,
 ) -> ClassifierSet:
-    """Windows ending from onset + 20 ms to onset + ``classify_after_s`` (before impact), at
+    """Windows ending from onset + ``classify_from_s`` (20 ms) to onset + ``classify_after_s``
+    (before impact), at
     ``classify_stride``, labelled with the flight's class; plus a share of normal windows as
     "none"."""
     ch = channel_indices(cfg.channels)
@@ -85,7 +84,7 @@ def classifier_windows(
         if cls.kind == "partial" and f.thrust_factor > cfg.partial_max_factor:
             continue
         x, t = f.windows(cfg.window, cfg.classify_stride, ch)
-        lo = f.onset_usec + CLASSIFY_FROM_S * 1e6
+        lo = f.onset_usec + cfg.classify_from_s * 1e6
         hi = f.onset_usec + cfg.classify_after_s * 1e6
         if f.impact_usec is not None:
             hi = min(hi, f.impact_usec)
