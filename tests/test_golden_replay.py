@@ -90,15 +90,21 @@ def test_eval_sees_the_golden_flights_as_replay_does(expected: Path | None, tmp_
     exp = json.loads(expected.read_text())
     if not (MODELS / "manifest.json").is_file() or bundle_sha256(MODELS) != exp["bundle_sha256"]:
         pytest.skip(f"{MODELS} is not the bundle {expected.name} was made with")
-    from fdid.bundle import load_bundle
+    from fdid.bundles import load_models
     from fdid.dataset import load_campaign
     from fdid.evaluation.flights import evaluate_flight
 
     tlog = expected.parent / exp["tlog"]
     for f in (tlog, tlog.with_suffix(".json")):
         (tmp_path / f.name).write_bytes(f.read_bytes())  # its decode cache goes there
-    bundle = load_bundle(MODELS)
+    models = load_models(MODELS)
+    bundle = models.imu
     (flight,) = load_campaign(tmp_path, bundle.rate_hz, "auto", workers=1, progress=False)
+    paths = {e["detail"].get("path") for e in exp["events"] if e["event"] != "stream"}
+    if paths == {"outputs"}:  # the outputs path decided the replay: eval its bundle
+        assert models.outputs is not None and flight.has_outputs
+        bundle = models.outputs
+    exp["events"] = [e for e in exp["events"] if e["event"] != "stream"]
     got = evaluate_flight(bundle, flight).events
     # the same events, kinds and motors; times within a stride (eval's windows start at the
     # recording's first sample, the daemon's at its first sample after it resampled, 0-1 grid

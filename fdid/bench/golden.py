@@ -22,16 +22,22 @@ from typing import Any
 FORMAT = "fdid-golden/1"
 REPO = Path(__file__).resolve().parent.parent.parent
 GOLDEN_DIR = REPO / "tests" / "data" / "golden"
-# name → the firmware-sim fly arguments that recorded it (a 4.5 s flight: ~190 kB at 200 Hz)
+# name → the firmware-sim fly arguments that recorded it (a 4.5 s flight: ~190 kB at 200 Hz).
+# The first two stream no motor outputs (the IMU-only path decides), the last streams
+# SERVO_OUTPUT_RAW at the IMU rate (the outputs bundle in models/outputs/ decides).
 FLIGHTS: dict[str, list[str]] = {
     "prop_loss_m13": [
         "--fault", "1+3", "--at", "3", "--duration", "4.5", "--seed", "21",
-        "--mission", "hover", "--wind", "2",
+        "--mission", "hover", "--wind", "2", "--outputs", "none",
     ],
     # a strong partial loss: its motor comes from the first windows of the evidence run
     "partial_p3": [
         "--partial", "3:0.25", "--at", "3", "--duration", "4.5", "--seed", "21",
-        "--mission", "hover", "--wind", "2",
+        "--mission", "hover", "--wind", "2", "--outputs", "none",
+    ],
+    "outputs_m2": [
+        "--fault", "2", "--at", "3", "--duration", "4.5", "--seed", "22",
+        "--mission", "velocity", "--wind", "2", "--outputs", "servo",
     ],
 }  # fmt: skip
 # compared exactly; the float fields to a tolerance (ONNX Runtime on another CPU)
@@ -41,10 +47,18 @@ REL_TOL, ABS_TOL = 1e-3, 1e-3
 
 
 def bundle_sha256(models: Path) -> str:
-    """The bundle's identity: the sha256 of its manifest (which holds the ONNX files' sha256)."""
-    from fdid.bundle import MANIFEST, sha256_file
+    """The models folder's identity: the sha256 of its manifest (which holds the ONNX files'
+    sha256), and with an outputs bundle in ``outputs/``, of both manifests."""
+    import hashlib
 
-    return sha256_file(models / MANIFEST)
+    from fdid.bundle import MANIFEST, sha256_file
+    from fdid.bundles import outputs_bundle_dir
+
+    own = sha256_file(models / MANIFEST)
+    sub = outputs_bundle_dir(models)
+    if sub is None:
+        return own
+    return hashlib.sha256(f"{own}+{sha256_file(sub / MANIFEST)}".encode()).hexdigest()
 
 
 def replay_json(tlog: Path, models: Path) -> list[dict[str, Any]]:
