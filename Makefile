@@ -52,8 +52,9 @@ bench: bytecode
 chaos: bytecode
 	$(BIN)/python -m fdid.bench.chaos --out build/chaos.json $(CHAOS_ARGS)
 
-# The shipped bundle in models/: the default campaign, the default recipe, export, the classifier
-# gate (see models/README.md). Campaigns are resumable; each step can be re-run on its own.
+# The shipped bundles: models/ (IMU only) and models/outputs/ (IMU and motor outputs): the default
+# campaigns (recorded with SERVO_OUTPUT_RAW), the default and the outputs recipes, export, the
+# classifier gate (see models/README.md). Campaigns are resumable; each step can be re-run alone.
 CAMPAIGNS := data/campaigns
 models: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1000 --duration 30 --out $(CAMPAIGNS)/train
@@ -70,6 +71,13 @@ models: setup
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
 	$(BIN)/fdid gate --models models --data $(CAMPAIGNS)/train --data $(CAMPAIGNS)/train-partial \
 		--data $(CAMPAIGNS)/val-normal
+	$(BIN)/fdid train --config docs/recipes/outputs.yaml --data $(CAMPAIGNS)/train \
+		--val-data $(CAMPAIGNS)/val-normal --threshold-data $(CAMPAIGNS)/val-normal-b \
+		--namer-data $(CAMPAIGNS)/train-partial --namer-data $(CAMPAIGNS)/train-b \
+		--out data/checkpoints/outputs
+	$(BIN)/fdid export --checkpoint data/checkpoints/outputs --out models/outputs
+	$(BIN)/fdid gate --models models/outputs --data $(CAMPAIGNS)/train \
+		--data $(CAMPAIGNS)/train-partial --data $(CAMPAIGNS)/val-normal
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)
 evaluate: setup

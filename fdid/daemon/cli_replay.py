@@ -31,7 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "file", metavar="FILE", help="a flight log: MAVLink .tlog, ArduPilot .bin or PX4 .ulg"
     )
     p.add_argument("--json", action="store_true", help="print the events as JSON Lines")
-    p.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
+    p.add_argument(
+        "--models",
+        metavar="DIR",
+        help="models folder: an IMU-only bundle, and in DIR/outputs/ one that also reads the motor "
+        "outputs, used while the vehicle streams them (default: the shipped models/)",
+    )
     p.add_argument("--config", metavar="FILE", help="the daemon's YAML configuration")
     p.add_argument("--system-id", type=int, metavar="N", help="the vehicle (default: the first)")
     p.add_argument(

@@ -23,7 +23,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyAMA0,921600",
     )
     p.add_argument("--config", metavar="FILE", help="YAML configuration (flags override it)")
-    p.add_argument("--models", metavar="DIR", help="model bundle (default: the shipped models/)")
+    p.add_argument(
+        "--models",
+        metavar="DIR",
+        help="models folder: an IMU-only bundle, and in DIR/outputs/ one that also reads the motor "
+        "outputs, used while the vehicle streams them (default: the shipped models/)",
+    )
     p.add_argument(
         "--alert-log",
         metavar="PATH",

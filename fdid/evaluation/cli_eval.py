@@ -34,7 +34,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="test campaign folder, folder of logs (subfolders included) or one .tlog/.bin/.ulg; "
         "repeat for several (e.g. faults and normal)",
     )
-    p.add_argument("--models", default="models", metavar="DIR", help="bundle (default models/)")
+    p.add_argument(
+        "--models",
+        default="models",
+        metavar="DIR",
+        help="bundle (default models/); with a motor-outputs bundle in DIR/outputs/, both paths "
+        "on the same flights, side by side",
+    )
     p.add_argument("--report", required=True, metavar="DIR", help="where to write the report")
     p.add_argument(
         "--baselines",
