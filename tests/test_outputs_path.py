@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import shutil
+import socket
 import struct
 from pathlib import Path
 
@@ -200,3 +201,54 @@ def test_a_bin_log_with_rcou_replays_on_the_outputs_path(tiny_models: Path, tmp_
     said = _outputs_events(events)
     assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs")]
     assert replay.service.pipeline.stats["outputs_windows"] > 100
+
+
+def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(tiny_models):
+    """The simulated autopilot streams SERVO_OUTPUT_RAW at its own default (2 Hz, as
+    ArduPilot's RC_CHAN group); the daemon asks for the model's rate over UDP, gets it, and
+    the outputs bundle decides."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from fdid.daemon.cli_run import load_pipeline
+    from fdid.daemon.link import Link
+    from fdid.daemon.service import RunFlags, Service
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free UDP port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = config.from_mapping(
+        {"models": str(tiny_models), "connect": f"udpin:127.0.0.1:{port}", "alert_log": None}
+    )
+    svc = Service(cfg, load_pipeline(cfg), Link(cfg.connect))
+    flags = RunFlags()
+    thread = threading.Thread(target=svc.run, args=(flags,), daemon=True)
+    thread.start()
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "firmware_sim.cli", "fly", "--mission", "hover", "--duration",
+         "12", "--output-hz", "0", "--realtime", "--connect", f"udpout:127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline and sim.poll() is None:
+            if svc.pipeline.path == "outputs":
+                break
+            time.sleep(0.05)
+    finally:
+        flags.stop = True
+        thread.join(5)
+        if sim.poll() is None:
+            sim.terminate()
+        sim.wait(10)
+    assert svc.counts["output_requests"] >= 1
+    assert svc.pipeline.path == "outputs", f"outputs path never in use; {sim.stderr.read()}"
+    assert svc.motor_feed.rate_hz > 90
+    said = [
+        e.detail["outputs"]["status"] for e in svc.events if e.detail.get("status") == "outputs"
+    ]
+    assert said[-1] == "in_use" and said.count("in_use") == 1
