@@ -96,10 +96,10 @@ def run_baselines(
     from threadpoolctl import threadpool_limits
 
     rng = np.random.default_rng(seed)
-    det_tr = _detection_windows(train, bundle, N_TRAIN_DET, N_TRAIN_DET, rng)
+    det_tr = _detection_windows(train, bundle, N_TRAIN_DET, N_TRAIN_DET, rng) if names else None
     det_te = _detection_windows(test, bundle, N_TEST_NEG, N_TEST_POS, rng)
     per = max(4, N_TRAIN_ID // max(1, sum(f.fault_class.kind == "prop_loss" for f in train)))
-    id_tr = _ident_windows(train, bundle, (), per, rng)
+    id_tr = _ident_windows(train, bundle, (), per, rng) if names else None
     id_te = _ident_windows(test, bundle, IDENT_DELAYS_MS, None, rng)
     results: dict = {
         "windows": {"detection_test": len(det_te.y), "identification_test": len(id_te.y)}

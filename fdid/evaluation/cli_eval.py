@@ -163,6 +163,11 @@ def run(args: argparse.Namespace) -> int:
             imu_summary = metrics.summarise(imu_same) if len(imu_same) < len(test) else summary
             imu_summary["identification"].pop("confusion_at_300ms", None)
             paths = {"imu": imu_summary, "outputs": out_summary}
+            if baselines is not None:  # the outputs bundle's row: windows drawn the same way
+                from fdid.evaluation.baselines import run_baselines
+
+                ob = run_baselines([], [], with_out, load_bundle(outputs_dir))
+                baselines["fdid with motor outputs"] = ob["fdid"]
             report.write(out / "outputs", out_summary, {**meta, "models": str(outputs_dir)}, None)
             for what, value, ok in report.checks(out_summary, outputs=True):
                 log.info("outputs: %-32s %s %s", what, value, "ok" if ok else "NOT MET")

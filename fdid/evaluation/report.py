@@ -351,7 +351,7 @@ def _baseline_table(b: dict) -> list[str]:
         lines.append(f"| {n} | " + " | ".join(_fmt(b[n].get(c)) for c in cols) + " |")
     wins = []
     for n in names:
-        if n == "fdid":
+        if n.startswith("fdid"):
             continue
         better = [c for c in cols[:-1] if (b[n].get(c) or 0) > (b["fdid"].get(c) or 0)]
         if better:
