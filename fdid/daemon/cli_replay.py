@@ -175,6 +175,15 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
         + (f", last rate {svc.stream.last_rate:.1f} Hz" if src else "")
         + f" (the model needs {svc.min_rate_hz:.0f} Hz)"
     )
+    feed = svc.motor_feed
+    if feed is not None:
+        st = svc.pipeline.stats
+        lines.append(
+            f"  motor outputs: {feed.source or 'none'}, {feed.counts['outputs']} used"
+            + (f", last rate {feed.rate_hz:.1f} Hz" if feed.source else "")
+            + f"; windows through the outputs models {st.get('outputs_windows', 0)}, "
+            f"the IMU-only models {st.get('windows', 0)}"
+        )
     bad = {k: n for k, n in svc.bad_counts().items() if n}
     lines.append("  input: " + (", ".join(f"{k} {n}" for k, n in bad.items()) or "all clean"))
     suspect = svc.counts["imu_suspect"]
