@@ -114,3 +114,27 @@ def test_a_uint32_series_is_unwrapped_across_the_wrap():
     true = np.arange(WRAP_USEC - 20_000, WRAP_USEC + 20_000, 5_000, dtype=np.int64)
     got = unwrap_series(true % WRAP_USEC, reference_usec=WRAP_USEC - 21_000)
     assert got.tolist() == true.tolist()
+
+
+def test_the_daemons_feed_rejects_nan_and_out_of_range_and_measures_the_rate():
+    """fdid.daemon.motorfeed: NaN actuator values and implausible pulses are rejected with the
+    reason; outputs slower than 0.9 × the model's rate count as missing."""
+    from fdid.daemon.config import DaemonConfig
+    from fdid.daemon.motorfeed import ACTUATOR_OUTPUT_STATUS, MotorFeed
+
+    def actuator(t: int, values: list[float]):
+        return M.MAVLink_actuator_output_status_message(t, 4, values + [0.0] * (32 - len(values)))
+
+    feed = MotorFeed(DaemonConfig(), model_rate_hz=100.0)
+    why = feed.push(ACTUATOR_OUTPUT_STATUS, actuator(1_000_000, [float("nan"), 1500, 1500, 1500]))
+    assert why is not None and "nan" in why.lower()
+    assert feed.push(ACTUATOR_OUTPUT_STATUS, actuator(1_005_000, [1500, 1500, 3000, 1500]))
+    assert feed.counts["outputs_rejected"] == 2 and feed.at(1_006_000) is None
+    for k in range(300):  # 200 Hz of good ones
+        assert feed.push(ACTUATOR_OUTPUT_STATUS, actuator(1_010_000 + k * 5_000, [1500] * 4)) is None
+    assert feed.rate_hz == pytest.approx(200.0)
+    assert feed.at(1_010_000 + 299 * 5_000 + 1_000) == (0.5, 0.5, 0.5, 0.5)
+    slow = MotorFeed(DaemonConfig(), model_rate_hz=100.0)
+    for k in range(30):  # 20 Hz: fresh enough for the stale limit, too slow for the model
+        slow.push(ACTUATOR_OUTPUT_STATUS, actuator(2_000_000 + k * 50_000, [1500] * 4))
+    assert slow.rate_hz == pytest.approx(20.0) and slow.at(2_000_000 + 29 * 50_000) is None
