@@ -131,7 +131,8 @@ def test_the_daemons_feed_rejects_nan_and_out_of_range_and_measures_the_rate():
     assert feed.push(ACTUATOR_OUTPUT_STATUS, actuator(1_005_000, [1500, 1500, 3000, 1500]))
     assert feed.counts["outputs_rejected"] == 2 and feed.at(1_006_000) is None
     for k in range(300):  # 200 Hz of good ones
-        assert feed.push(ACTUATOR_OUTPUT_STATUS, actuator(1_010_000 + k * 5_000, [1500] * 4)) is None
+        good = actuator(1_010_000 + k * 5_000, [1500] * 4)
+        assert feed.push(ACTUATOR_OUTPUT_STATUS, good) is None
     assert feed.rate_hz == pytest.approx(200.0)
     assert feed.at(1_010_000 + 299 * 5_000 + 1_000) == (0.5, 0.5, 0.5, 0.5)
     slow = MotorFeed(DaemonConfig(), model_rate_hz=100.0)
