@@ -27,6 +27,11 @@ class OutputDecodeError(ValueError):
     """An output message whose motor values are not usable (NaN, out of range, not configured)."""
 
 
+class OutputIdle(OutputDecodeError):
+    """A motor output of 0 µs: not driven (disarmed with ``MOT_SAFE_DISARM``, or not yet set up),
+    which is no bad input but no command either."""
+
+
 @dataclass(frozen=True, slots=True)
 class OutputSample:
     """The motor commands at vehicle ``time_usec``, 0 (min) .. 1 (max) per motor 1..n."""
@@ -59,6 +64,8 @@ class OutputMap:
             if ch > len(pulses_us):
                 raise OutputDecodeError(f"{source}: no output {ch}")
             v = float(pulses_us[ch - 1])
+            if v == 0:
+                raise OutputIdle(f"{source}: output {ch} is not driven (0)")
             if not math.isfinite(v) or not PLAUSIBLE_PWM_US[0] <= v <= PLAUSIBLE_PWM_US[1]:
                 raise OutputDecodeError(f"{source}: output {ch} = {v!r} is not a motor pulse")
             out.append(min(1.0, max(0.0, (v - lo) / (hi - lo))))

@@ -13,6 +13,7 @@ from fdid.motor_outputs import (
     WRAP_USEC,
     OutputAligner,
     OutputDecodeError,
+    OutputIdle,
     OutputMap,
     OutputSample,
     from_actuator_output_status,
@@ -35,7 +36,7 @@ def test_servo_output_raw_is_scaled_through_the_pwm_range_and_channel_map():
     omap = OutputMap(channels=(5, 6, 7, 8), pwm_min_us=1100, pwm_max_us=1900)
     s = from_servo_output_raw(servo(7, [0, 0, 0, 0, 1100, 1500, 1900, 2000]), omap, 7)
     assert s.motors == (0.0, 0.5, 1.0, 1.0)  # clipped above the range
-    with pytest.raises(OutputDecodeError, match="output 1 = 0"):
+    with pytest.raises(OutputIdle, match="output 1 is not driven"):
         from_servo_output_raw(servo(7, [0, 1500, 1500, 1500]), OutputMap(), 7)  # not driven
     with pytest.raises(OutputDecodeError, match="port 1"):
         from_servo_output_raw(servo(7, [1500] * 4, port=1), OutputMap(), 7)

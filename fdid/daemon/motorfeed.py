@@ -18,6 +18,7 @@ from fdid.daemon.config import DaemonConfig
 from fdid.motor_outputs import (
     OutputAligner,
     OutputDecodeError,
+    OutputIdle,
     OutputMap,
     from_actuator_output_status,
     from_servo_output_raw,
@@ -78,6 +79,9 @@ class MotorFeed:
                 s = from_servo_output_raw(msg, self.omap, self._reference_usec)
             else:
                 s = from_actuator_output_status(msg, self.omap)
+        except OutputIdle:
+            self.counts["outputs_idle"] += 1  # not driven (disarmed): missing, not bad
+            return None
         except OutputDecodeError as e:
             self.counts["outputs_rejected"] += 1
             return str(e)
