@@ -48,6 +48,7 @@ class TwoPathPipeline:
         self._first_usec: int | None = None
         self._last_usec = 0
         self._absent_said = False
+        self._outputs_fed = False  # the outputs pipeline has samples since its last reset
 
     # what the service reads, as of Pipeline
     @property
@@ -96,6 +97,7 @@ class TwoPathPipeline:
     def reset(self) -> None:
         self.imu.reset()
         self.outputs.reset()
+        self._outputs_fed = False
         if self.path == OUTPUTS:  # a new flight starts on the IMU until outputs fill a window
             self._switch(IMU, "lost", "the pipeline restarted", self.imu, self._last_usec)
         self._first_usec = None
@@ -108,9 +110,12 @@ class TwoPathPipeline:
             self.counts["outputs_missing"] += 1
             if self.path == OUTPUTS:
                 self._switch(IMU, "lost", "motor outputs missing or stale", self.imu, t)
-            self.outputs.reset()  # its window would hold a gap
+            if self._outputs_fed:
+                self.outputs.reset()  # its window would hold a gap
+                self._outputs_fed = False
         events = self.imu.push(sample, infer=self.path == IMU)
         if motors is not None:
+            self._outputs_fed = True
             events += self.outputs.push(sample, motors, infer=self.path == OUTPUTS)
             if self.path == IMU and self.outputs.full():
                 self._switch(OUTPUTS, "in_use", "a whole window of motor outputs", self.outputs, t)
