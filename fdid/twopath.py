@@ -49,6 +49,7 @@ class TwoPathPipeline:
         self._last_usec = 0
         self._absent_said = False
         self._outputs_fed = False  # the outputs pipeline has samples since its last reset
+        self._quiet = False  # on the IMU path since a restart, unsaid
 
     # what the service reads, as of Pipeline
     @property
@@ -98,8 +99,11 @@ class TwoPathPipeline:
         self.imu.reset()
         self.outputs.reset()
         self._outputs_fed = False
-        if self.path == OUTPUTS:  # a new flight starts on the IMU until outputs fill a window
-            self._switch(IMU, "lost", "the pipeline restarted", self.imu, self._last_usec)
+        if self.path == OUTPUTS:
+            # a restart (a take-off, a clock jump): the IMU path decides until the outputs fill
+            # a window again, unsaid, since the outputs did not stop; said if they do
+            self.path = IMU
+            self._quiet = True
         self._first_usec = None
 
     def push(self, sample: ImuSample, motors: tuple[float, ...] | None = None) -> list[Event]:
@@ -108,7 +112,7 @@ class TwoPathPipeline:
             self._first_usec = t
         if motors is None:
             self.counts["outputs_missing"] += 1
-            if self.path == OUTPUTS:
+            if self.path == OUTPUTS or self._quiet:
                 self._switch(IMU, "lost", "motor outputs missing or stale", self.imu, t)
             if self._outputs_fed:
                 self.outputs.reset()  # its window would hold a gap
@@ -126,8 +130,13 @@ class TwoPathPipeline:
         return events
 
     def _switch(self, path: str, status: str, reason: str, to: Pipeline, t: int) -> None:
-        self.path = path
+        quiet, self._quiet = self._quiet, False
         self._absent_said = True  # said by this change
+        if quiet and path == IMU:  # already deciding since the restart: only say why
+            self.changes.append(PathChange(t, path, status, reason))
+            return
+        self.path = path
         self.counts["switches"] += 1
         to.restart_decision()
-        self.changes.append(PathChange(t, path, status, reason))
+        if not quiet:  # back on the outputs after a restart: nothing was said, nothing to say
+            self.changes.append(PathChange(t, path, status, reason))

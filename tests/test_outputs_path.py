@@ -252,3 +252,24 @@ def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(ti
         e.detail["outputs"]["status"] for e in svc.events if e.detail.get("status") == "outputs"
     ]
     assert said[-1] == "in_use" and said.count("in_use") == 1
+
+
+def test_a_restart_does_not_say_the_outputs_were_lost(tiny_models: Path, tmp_path: Path):
+    """A take-off or clock jump restarts both pipelines: the IMU path decides until a window of
+    outputs is in again, and nothing is said, since the outputs never stopped."""
+    from fdid.bundles import load_models
+    from fdid.dataset import load_campaign
+    from fdid.imu import ImuSample
+
+    tlog = _fly_tlog(tmp_path)
+    (flight,) = load_campaign(tlog, 100.0, workers=1, progress=False)
+    pipe = load_models(tiny_models).pipeline()
+    for k, t in enumerate(flight.time_usec.tolist()):
+        if k == 400:
+            pipe.reset()
+            assert pipe.path == "imu"
+        v = flight.values[k]
+        s = ImuSample(int(t), tuple(v[:3]), tuple(v[3:6]), tuple(v[6:9]), "HIGHRES_IMU", 1)
+        pipe.push(s, tuple(float(m) for m in flight.outputs[k]))
+    said = [(c.status, c.path) for c in pipe.take_changes()]
+    assert said == [("in_use", "outputs")] and pipe.path == "outputs"
