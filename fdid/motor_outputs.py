@@ -13,6 +13,7 @@ missing.
 from __future__ import annotations
 
 import math
+import struct
 from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
@@ -87,19 +88,50 @@ def unwrap_usec(time32_usec: int, reference_usec: int) -> int:
 def from_servo_output_raw(msg: object, omap: OutputMap, reference_usec: int) -> OutputSample:
     """A pymavlink SERVO_OUTPUT_RAW of port 0 → OutputSample (its time unwrapped against the
     latest IMU time)."""
-    if int(msg.port) != 0:  # type: ignore[attr-defined]
-        raise OutputDecodeError(f"SERVO_OUTPUT_RAW: port {msg.port} (outputs 1-16 are port 0)")  # type: ignore[attr-defined]
     pulses = [getattr(msg, f"servo{k}_raw", 0) or 0 for k in range(1, 17)]
-    t = unwrap_usec(int(msg.time_usec), reference_usec)  # type: ignore[attr-defined]
-    return OutputSample(t, omap.scale(pulses, "SERVO_OUTPUT_RAW"), "SERVO_OUTPUT_RAW")
+    return _servo(int(msg.time_usec), int(msg.port), pulses, omap, reference_usec)  # type: ignore[attr-defined]
 
 
 def from_actuator_output_status(msg: object, omap: OutputMap) -> OutputSample:
     """A pymavlink ACTUATOR_OUTPUT_STATUS → OutputSample (only the ``active`` outputs count)."""
-    active = int(msg.active)  # type: ignore[attr-defined]
-    values = list(msg.actuator)[:active]  # type: ignore[attr-defined]
-    t = int(msg.time_usec)  # type: ignore[attr-defined]
-    return OutputSample(t, omap.scale(values, "ACTUATOR_OUTPUT_STATUS"), "ACTUATOR_OUTPUT_STATUS")
+    return _actuator(int(msg.time_usec), int(msg.active), list(msg.actuator), omap)  # type: ignore[attr-defined]
+
+
+SERVO_OUTPUT_RAW_ID, ACTUATOR_OUTPUT_STATUS_ID = 36, 375
+# the wire layouts (MAVLink 2 drops trailing zero bytes: padded back before unpacking)
+_SERVO_WIRE = struct.Struct("<I8HB8H")  # time_usec, servo1-8, port, servo9-16 (extensions)
+_ACTUATOR_WIRE = struct.Struct("<QI32f")  # time_usec, active, actuator[32]
+
+
+def from_frame(
+    frame: bytes, msg_id: int, mavlink1: bool, omap: OutputMap, reference_usec: int
+) -> OutputSample:
+    """One whole, CRC-checked frame of SERVO_OUTPUT_RAW or ACTUATOR_OUTPUT_STATUS → OutputSample,
+    read straight from its bytes (the daemon's path: as the IMU's, no message object); the same
+    result as :func:`from_servo_output_raw` / :func:`from_actuator_output_status`."""
+    head = 6 if mavlink1 else 10
+    payload = frame[head : head + frame[1]]
+    if msg_id == SERVO_OUTPUT_RAW_ID:
+        size = _SERVO_WIRE.size
+        t32, *rest = _SERVO_WIRE.unpack((payload + bytes(size))[:size])
+        return _servo(t32, rest[8], rest[:8] + rest[9:], omap, reference_usec)
+    if msg_id == ACTUATOR_OUTPUT_STATUS_ID:
+        size = _ACTUATOR_WIRE.size
+        t, active, *values = _ACTUATOR_WIRE.unpack((payload + bytes(size))[:size])
+        return _actuator(t, active, values, omap)
+    raise OutputDecodeError(f"message id {msg_id} carries no motor outputs")
+
+
+def _servo(t32: int, port: int, pulses: list, omap: OutputMap, reference_usec: int) -> OutputSample:
+    if port != 0:
+        raise OutputDecodeError(f"SERVO_OUTPUT_RAW: port {port} (outputs 1-16 are port 0)")
+    t = unwrap_usec(t32, reference_usec)
+    return OutputSample(t, omap.scale(pulses, "SERVO_OUTPUT_RAW"), "SERVO_OUTPUT_RAW")
+
+
+def _actuator(t: int, active: int, values: list, omap: OutputMap) -> OutputSample:
+    name = "ACTUATOR_OUTPUT_STATUS"
+    return OutputSample(int(t), omap.scale(values[: int(active)], name), name)
 
 
 class OutputAligner:

@@ -140,3 +140,29 @@ def test_the_daemons_feed_rejects_nan_and_out_of_range_and_measures_the_rate():
     for k in range(30):  # 20 Hz: fresh enough for the stale limit, too slow for the model
         slow.push(ACTUATOR_OUTPUT_STATUS, actuator(2_000_000 + k * 50_000, [1500] * 4))
     assert slow.rate_hz == pytest.approx(20.0) and slow.at(2_000_000 + 29 * 50_000) is None
+
+
+@pytest.mark.parametrize("mavlink1", [False, True])
+def test_the_frame_decoder_reads_what_pymavlink_reads(mavlink1: bool):
+    """fdid.motor_outputs.from_frame (the daemon's path, straight from the bytes, MAVLink 2's
+    trailing zeros dropped) gives what the pymavlink message gives."""
+    from fdid.daemon.testing import VehiclePacker
+    from fdid.motor_outputs import from_frame
+
+    car = VehiclePacker()
+    omap = OutputMap(channels=(1, 2, 3, 9))
+    pulses = [1100, 1900, 1500, 1000, 0, 0, 0, 0, 1700, 0, 0, 0, 0, 0, 0, 0]
+    servo_msg = M.MAVLink_servo_output_raw_message(WRAP_USEC - 7, 0, *pulses)
+    frame = car.pack(servo_msg, mavlink1=mavlink1)
+    want = from_servo_output_raw(servo_msg, omap, WRAP_USEC + 5)
+    assert from_frame(frame, 36, mavlink1, omap, WRAP_USEC + 5) == want
+    assert want.motors == (0.1, 0.9, 0.5, 0.7) and want.time_usec == WRAP_USEC - 7
+    if mavlink1:
+        return  # ACTUATOR_OUTPUT_STATUS is a MAVLink 2 message
+    values = [1200.0, 1300.0, 1400.0, 1500.0, 1600.0, 0.0, 0.0, 0.0, 1800.0] + [0.0] * 23
+    act = M.MAVLink_actuator_output_status_message(123_456_789_012, 9, values)
+    frame = car.pack(act)
+    assert frame[1] < 140  # the trailing zeros dropped on the wire
+    want = from_actuator_output_status(act, omap)
+    assert from_frame(frame, 375, False, omap, 0) == want
+    assert want.motors[3] == pytest.approx(0.8) and want.time_usec == 123_456_789_012

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter, deque
+from collections.abc import Callable
 from typing import Any
 
 from fdid.daemon.config import DaemonConfig
@@ -20,7 +21,9 @@ from fdid.motor_outputs import (
     OutputDecodeError,
     OutputIdle,
     OutputMap,
+    OutputSample,
     from_actuator_output_status,
+    from_frame,
     from_servo_output_raw,
 )
 
@@ -65,8 +68,22 @@ class MotorFeed:
             return 0.0
         return (len(r) - 1) * 1e6 / (r[-1] - r[0])
 
+    def push_frame(self, msg_id: int, frame: bytes, mavlink1: bool) -> str | None:
+        """One CRC-checked output frame of the watched vehicle, read from its bytes (the daemon's
+        path); the reason it was not used, if so."""
+        ref = self._reference_usec
+        return self._take(msg_id, lambda: from_frame(frame, msg_id, mavlink1, self.omap, ref))
+
     def push(self, msg_id: int, msg: Any) -> str | None:
-        """One output message of the watched vehicle; the reason it was not used, if so."""
+        """One output message of the watched vehicle (a pymavlink message); the reason it was
+        not used, if so."""
+        if msg_id == SERVO_OUTPUT_RAW:
+            return self._take(
+                msg_id, lambda: from_servo_output_raw(msg, self.omap, self._reference_usec)
+            )
+        return self._take(msg_id, lambda: from_actuator_output_status(msg, self.omap))
+
+    def _take(self, msg_id: int, decode: Callable[[], OutputSample]) -> str | None:
         name = OUTPUT_IDS[msg_id]
         if self.source is None:
             self.source = name
@@ -75,10 +92,7 @@ class MotorFeed:
             self.counts["outputs_unused"] += 1
             return None
         try:
-            if msg_id == SERVO_OUTPUT_RAW:
-                s = from_servo_output_raw(msg, self.omap, self._reference_usec)
-            else:
-                s = from_actuator_output_status(msg, self.omap)
+            s = decode()
         except OutputIdle:
             self.counts["outputs_idle"] += 1  # not driven (disarmed): missing, not bad
             return None

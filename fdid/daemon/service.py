@@ -318,10 +318,14 @@ class Service:
         if f.system_id != v.system_id or f.component_id != v.component_id:
             self.counts["outputs_other_system"] += 1
             return
-        msg = self._decode(f)
-        if msg is None or self.motor_feed is None:
+        if self.motor_feed is None:
             return
-        why = self.motor_feed.push(f.msg_id, msg)
+        try:
+            why = self.motor_feed.push_frame(f.msg_id, f.data, f.mavlink1)
+        except (struct.error, ValueError, TypeError) as e:
+            self.counts["decode_errors"] += 1
+            self._first_bad_note("decode_errors", str(e))
+            return
         if why is not None:
             self.counts["outputs_rejected"] += 1
             self._first_bad_note("outputs_rejected", why)
