@@ -202,6 +202,8 @@ class Listener:
                 if not msg.text.startswith("FDID:"):
                     continue
                 r = Received(now, kind, msg.text, int(msg.severity), src=src)
+            elif kind == "TUNNEL":
+                continue  # FDID_FAULT's copy for autopilots that route only known ids
             else:
                 r = Received(now, kind, fault=fault_dict(msg), src=src)
             self.received.append(r)
