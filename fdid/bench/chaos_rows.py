@@ -173,6 +173,12 @@ def _key(ev: dict[str, Any]) -> str:
     return f"{status}:{d['reason']}" if keyed else status
 
 
+def _disturbance(ev: dict[str, Any]) -> bool:
+    """A ``stream`` event that says something about the stream, not which models decide (the
+    motor-outputs path's changes, ``status: outputs``, follow the outputs, not a disturbance)."""
+    return ev.get("event") == "stream" and (ev.get("detail") or {}).get("status") != "outputs"
+
+
 def _stream_texts(received: list[Any]) -> list[str]:
     """The STATUSTEXTs the ground station got with a ``stream`` FDID_FAULT after them."""
     out, pending = [], None
@@ -296,7 +302,7 @@ def _monitoring_after(d: Daemon, relay: Relay, bind_wall: float) -> float | None
 def _measure(row: Row, dist: cd.Disturbance, received: list[Any], events: list[dict[str, Any]],
              vehicle: Vehicle | None, relay: Relay | None,
              ref_delay_ms: float | None) -> RowResult:  # fmt: skip
-    said = Counter(_key(e) for e in events if e.get("event") == "stream")
+    said = Counter(_key(e) for e in events if _disturbance(e))
     withheld = sum(1 for e in events if (e.get("detail") or {}).get("withheld"))
     base = RowResult(row.name, False, False, False, None, 0, dict(said), _stream_texts(received),
                      withheld, row.expect, dict(relay.counts) if relay else {})  # fmt: skip
