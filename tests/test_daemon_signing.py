@@ -166,7 +166,9 @@ def test_a_signed_flight_with_an_unsigned_impostor_replays_as_the_clean_flight(t
     assert n > 500
     kf = str(key_file(tmp_path))
     got = replay(tmp_path / "signed.tlog", signing_key_file=kf, signing_require=True)
-    assert alerts(got) == alerts(clean) and [e for e in got if e["event"] == "stream"] == []
+    # nothing said about the stream (the motor-outputs path's "absent" is said in both)
+    said = [e for e in got if e["event"] == "stream" and e["detail"].get("status") != "outputs"]
+    assert alerts(got) == alerts(clean) and said == []
 
 
 def test_signing_cli_makes_a_key_and_sends_it_with_setup_signing(tmp_path: Path, capsys):

@@ -66,7 +66,7 @@ def test_slow_logs_skipped_with_reason(real_report):
     for s in skipped.values():
         assert s["imu_rate_hz"] < 90 and "below the 90 Hz the model needs" in s["reason"]
     assert "LOG_BITMASK" in skipped["arducopter-4.1.3-quadx-hover-good-prop.bin"]["what_to_set"]
-    assert "Skipped, IMU too slow for the bundle: 5" in md
+    assert "Skipped (IMU too slow, or no motor outputs for a bundle that reads them): 5" in md
     assert all(f"`{name}`" in md for name in SLOW)
 
 

@@ -35,7 +35,8 @@ def test_real_bin_is_too_slow_said_plainly(shared_real_dir: Path, name: str, cap
     out, err = capsys.readouterr()
     assert rc == 3
     events = [json.loads(line) for line in out.splitlines()]
-    assert [e["detail"]["status"] for e in events if e["event"] == "stream"] == ["too_slow"]
+    said = [e["detail"]["status"] for e in events if e["event"] == "stream"]
+    assert [s for s in said if s != "outputs"] == ["too_slow"]
     assert "LOG_BITMASK" in err and "Traceback" not in err
 
 

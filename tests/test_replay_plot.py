@@ -76,7 +76,7 @@ def _check_flight(fig, events: list[dict]) -> None:
     # hovering: specific force z about -9.8 m/s² before the onset
     z = _by_gid(fig, "imu:accel_z")[0].get_ydata()
     assert -11.5 < float(np.median(z[:100])) < -8.0
-    threshold = events[0]["threshold"]
+    threshold = next(e for e in events if e["event"] == "fault")["threshold"]
     (det,) = _by_gid(fig, "threshold:detector")
     assert det.get_ydata()[0] == pytest.approx(threshold, abs=1e-3)
     assert _by_gid(fig, "threshold:fault") and _by_gid(fig, "score") and _by_gid(fig, "evidence")
@@ -101,7 +101,7 @@ def test_plot_of_golden_tlog(drawn, tmp_path, capsys):
     assert rc == 0
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     events = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert [e["event"] for e in events] == ["fault"]
+    assert [e["event"] for e in events if e["event"] != "stream"] == ["fault"]
     _check_flight(fig, events)
     assert "prop_loss_m13.tlog" in fig.get_suptitle() and "MAVLink tlog" in fig.get_suptitle()
 
@@ -117,7 +117,7 @@ def test_plot_of_bin_written_from_it(drawn, tmp_path, capsys):
     rc, fig = drawn(str(log), "--json", "--plot", str(out))
     assert rc == 0 and out.is_file()
     events = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert [e["event"] for e in events] == ["fault"]
+    assert [e["event"] for e in events if e["event"] != "stream"] == ["fault"]
     _check_flight(fig, events)
     assert "ArduPilot dataflash" in fig.get_suptitle()
 

@@ -143,7 +143,7 @@ def test_stray_frames_do_not_blind_the_daemon(tmp_path: Path):
     assert r1.service.counts["imu"] > 0.95 * r0.service.counts["imu"]
     # the strays have a MAVLink sequence of their own: another sender (fdid.daemon.seqlanes),
     # said once; one that slips through is a time outlier (fdid.timeguard)
-    said = [e["detail"] for e in got if e["event"] == "stream"]
+    said = [e["detail"] for e in got if _disturbance(e)]
     conflict = {"status": "conflict", "reason": "two senders claim system 1 component 1"}
     assert said.count(conflict) == 1  # the first strays pass to the time check, said once too
     assert all(d in (conflict, {"status": "clock", "reason": tg.OUTLIERS}) for d in said)
@@ -193,7 +193,12 @@ def test_an_impostor_is_said_once_and_neither_alarms_nor_hides_the_fault(
     assert [(e["event"], e["time_usec"], e["motors"]) for e in alerts] == [
         (e["event"], e["time_usec"], e["motors"]) for e in want
     ]
-    said = [e["detail"] for e in got if e["event"] == "stream"]
+    said = [e["detail"] for e in got if _disturbance(e)]
     assert said == [{"status": "conflict", "reason": "two senders claim system 1 component 1"}]
     svc = r.service
     assert svc.counts["frames_other_sender"] + svc.counts["frames_ambiguous"] >= n - 5
+
+
+def _disturbance(e: dict) -> bool:
+    """A stream event about the stream, not the motor-outputs path's (which models decide)."""
+    return e["event"] == "stream" and e["detail"].get("status") != "outputs"

@@ -76,7 +76,11 @@ class Flight:
         return None
 
     def faults(self) -> list[Any]:
-        return [m for _, m in self.received if m.get_type() == "FDID_FAULT"]
+        """The FDID_FAULT alerts received (anomaly, fault, clear; not the stream events)."""
+        from fdid import dialect
+
+        stream = dialect.module().FDID_EVENT_STREAM
+        return [m for _, m in self.received if m.get_type() == "FDID_FAULT" and m.event != stream]
 
 
 class Sitl:

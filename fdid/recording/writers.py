@@ -275,12 +275,16 @@ LAND_DETECTED = _vec_dtype(("timestamp", "<u8", 1), ("landed", "|b1", 1))
 VEHICLE_MAG = _vec_dtype(
     ("timestamp", "<u8", 1), ("timestamp_sample", "<u8", 1), ("magnetometer_ga", "<f4", 3)
 )
+ACTUATOR_OUTPUTS = _vec_dtype(
+    ("timestamp", "<u8", 1), ("noutputs", "<u4", 1), ("output", "<f4", 16)
+)
 
 
 def recording_to_ulg(rec: Recording, source: str = "auto") -> bytes:
     """A recording as a PX4 ULog: its IMU source as ``sensor_combined`` (the accelerometer at
     the gyro's time), ``vehicle_magnetometer`` at the same times where it has a magnetometer,
-    its arming as ``vehicle_status`` and landed state as ``vehicle_land_detected`` changes."""
+    its motor outputs in µs as ``actuator_outputs``, its arming as ``vehicle_status`` and
+    landed state as ``vehicle_land_detected`` changes."""
     s = rec.imu(source)
     t, v = s.time_usec, s.values
     w = UlogWriter(int(t[0]))
@@ -290,6 +294,13 @@ def recording_to_ulg(rec: Recording, source: str = "auto") -> bytes:
     if np.any(v[:, 6:9] != 0):
         mag = {f"magnetometer_ga[{k}]": v[:, 6 + k] for k in range(3)}
         w.add("vehicle_magnetometer", VEHICLE_MAG, timestamp=t, timestamp_sample=t, **mag)
+    m = rec.motors
+    if m is not None and m.unit == "pwm_us" and len(m.time_usec):  # PX4's outputs in µs
+        n = min(16, m.values.shape[1])
+        outs = {f"output[{k}]": m.values[:, k] for k in range(n)}
+        outs |= {f"output[{k}]": np.zeros(len(m.time_usec)) for k in range(n, 16)}
+        count = np.full(len(m.time_usec), n)
+        w.add("actuator_outputs", ACTUATOR_OUTPUTS, timestamp=m.time_usec, noutputs=count, **outs)
     for spans, topic, dt, col, on, off in (
         (rec.armed, "vehicle_status", VEHICLE_STATUS, "arming_state", 2, 1),
         (rec.airborne, "vehicle_land_detected", LAND_DETECTED, "landed", 0, 1),
