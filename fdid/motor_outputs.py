@@ -98,6 +98,11 @@ def from_actuator_output_status(msg: object, omap: OutputMap) -> OutputSample:
 
 
 SERVO_OUTPUT_RAW_ID, ACTUATOR_OUTPUT_STATUS_ID = 36, 375
+# the messages that carry motor outputs, in order of preference
+OUTPUT_MESSAGES = {
+    SERVO_OUTPUT_RAW_ID: "SERVO_OUTPUT_RAW",
+    ACTUATOR_OUTPUT_STATUS_ID: "ACTUATOR_OUTPUT_STATUS",
+}
 # the wire layouts (MAVLink 2 drops trailing zero bytes: padded back before unpacking)
 _SERVO_WIRE = struct.Struct("<I8HB8H")  # time_usec, servo1-8, port, servo9-16 (extensions)
 _ACTUATOR_WIRE = struct.Struct("<QI32f")  # time_usec, active, actuator[32]
@@ -180,17 +185,6 @@ class OutputAligner:
     def reset(self) -> None:
         self._times.clear()
         self._samples.clear()
-
-
-def unwrap_series(time32_usec: np.ndarray, reference_usec: int) -> np.ndarray:
-    """uint32 µs times in file order → the IMU's 64-bit clock: each unwrapped against the one
-    before it (the first against ``reference_usec``), so a stream crossing the wrap stays on."""
-    out = np.empty(len(time32_usec), np.int64)
-    ref = int(reference_usec)
-    for k, t in enumerate(time32_usec.tolist()):
-        ref = unwrap_usec(int(t), ref)
-        out[k] = ref
-    return out
 
 
 def pair_with_imu(

@@ -21,13 +21,7 @@ from fdid import mav
 from fdid.daemon.framer import FrameScanner
 from fdid.errors import DataError
 from fdid.imu import IMU_MSG_IDS, IMU_SOURCES, FrameImuDecoder, ImuDecodeError
-from fdid.motor_outputs import (
-    OutputDecodeError,
-    OutputMap,
-    from_actuator_output_status,
-    from_servo_output_raw,
-    unwrap_series,
-)
+from fdid.motor_outputs import OUTPUT_MESSAGES, OutputDecodeError, OutputMap, from_frame
 
 log = logging.getLogger(__name__)
 _STAMP = 8
@@ -211,10 +205,6 @@ def _series(
     )
 
 
-SERVO_OUTPUT_RAW_ID, ACTUATOR_OUTPUT_STATUS_ID = 36, 375
-OUTPUT_MSG_IDS = {"SERVO_OUTPUT_RAW": SERVO_OUTPUT_RAW_ID, "ACTUATOR_OUTPUT_STATUS": 375}
-
-
 @dataclass
 class OutputSeries:
     """The motor outputs of one vehicle in a recording: (K,) vehicle µs, (K, M) commands 0..1."""
@@ -238,38 +228,32 @@ def outputs_of_frames(
     Frames with a bad CRC, of another system or with no usable motor values are counted rejected."""
     omap = omap or OutputMap()
     present = {f[0] for f in frames}
-    for name, want in OUTPUT_MSG_IDS.items():
+    mavlink_map = mav.common().mavlink_map
+    for want, name in OUTPUT_MESSAGES.items():
         if want not in present:
             continue
-        parser = mav.common().MAVLink(None)
+        scanner = FrameScanner({want: mavlink_map[want].crc_extra})
         times: list[int] = []
         rows: list[tuple[float, ...]] = []
         rejected = 0
+        ref = reference_usec  # each uint32 time unwrapped against the one before it
         for msgid, start, end in frames:
             if msgid != want:
                 continue
-            try:
-                msg = parser.decode(bytearray(data[start:end]))
-            except Exception:  # pymavlink raises a bare MAVError on a bad CRC
+            good = scanner.feed(data[start:end], datagram=True)
+            if len(good) != 1 or good[0].system_id != system_id:
                 rejected += 1
                 continue
-            if msg.get_srcSystem() != system_id:
-                rejected += 1
-                continue
+            f = good[0]
             try:
-                if want == SERVO_OUTPUT_RAW_ID:
-                    s = from_servo_output_raw(msg, omap, 0)
-                else:
-                    s = from_actuator_output_status(msg, omap)
+                s = from_frame(f.data, want, f.mavlink1, omap, ref)
             except OutputDecodeError:
                 rejected += 1
                 continue
-            times.append(int(msg.time_usec) if want == SERVO_OUTPUT_RAW_ID else s.time_usec)
+            ref = s.time_usec
+            times.append(s.time_usec)
             rows.append(s.motors)
-        if not times:
-            continue
-        t = np.asarray(times, np.int64)
-        if want == SERVO_OUTPUT_RAW_ID:
-            t = unwrap_series(t, reference_usec)
-        return OutputSeries(name, t, np.asarray(rows, np.float64), rejected)
+        if times:
+            t = np.asarray(times, np.int64)
+            return OutputSeries(name, t, np.asarray(rows, np.float64), rejected)
     return None

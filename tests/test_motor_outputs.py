@@ -108,20 +108,30 @@ def test_batch_pairing_is_the_aligners():
 
 
 def test_a_uint32_series_is_unwrapped_across_the_wrap():
+    """A recording's SERVO_OUTPUT_RAW crossing the uint32 wrap stays on the IMU's clock
+    (fdid.tlog.outputs_of_frames: each time unwrapped against the one before it)."""
     import numpy as np
 
-    from fdid.motor_outputs import unwrap_series
+    from fdid.daemon.testing import VehiclePacker
+    from fdid.tlog import outputs_of_frames, scan_frames
 
     true = np.arange(WRAP_USEC - 20_000, WRAP_USEC + 20_000, 5_000, dtype=np.int64)
-    got = unwrap_series(true % WRAP_USEC, reference_usec=WRAP_USEC - 21_000)
-    assert got.tolist() == true.tolist()
+    car = VehiclePacker()
+    data = b"".join(
+        int(t).to_bytes(8, "big") + car.pack(servo(int(t) % WRAP_USEC, [1500] * 4))
+        for t in true.tolist()
+    )
+    got = outputs_of_frames(data, scan_frames(data), 1, reference_usec=WRAP_USEC - 21_000)
+    assert got is not None and got.rejected == 0
+    assert got.time_usec.tolist() == true.tolist()
 
 
 def test_the_daemons_feed_rejects_nan_and_out_of_range_and_measures_the_rate():
     """fdid.daemon.motorfeed: NaN actuator values and implausible pulses are rejected with the
     reason; outputs slower than 0.9 × the model's rate count as missing."""
     from fdid.daemon.config import DaemonConfig
-    from fdid.daemon.motorfeed import ACTUATOR_OUTPUT_STATUS, MotorFeed
+    from fdid.daemon.motorfeed import MotorFeed
+    from fdid.motor_outputs import ACTUATOR_OUTPUT_STATUS_ID as ACTUATOR_OUTPUT_STATUS
 
     def actuator(t: int, values: list[float]):
         return M.MAVLink_actuator_output_status_message(t, 4, values + [0.0] * (32 - len(values)))

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from typing import Any
 
 from fdid.daemon.config import DaemonConfig
+from fdid.motor_outputs import OUTPUT_MESSAGES as OUTPUT_IDS
+from fdid.motor_outputs import SERVO_OUTPUT_RAW_ID as SERVO_OUTPUT_RAW
 from fdid.motor_outputs import (
     OutputAligner,
     OutputDecodeError,
@@ -29,11 +31,6 @@ from fdid.motor_outputs import (
 
 log = logging.getLogger(__name__)
 
-SERVO_OUTPUT_RAW, ACTUATOR_OUTPUT_STATUS = 36, 375
-OUTPUT_IDS = {
-    SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW",
-    ACTUATOR_OUTPUT_STATUS: "ACTUATOR_OUTPUT_STATUS",
-}
 MAV_DATA_STREAM_RC_CHANNELS = 3  # ArduPilot's SRn_RC_CHAN group carries SERVO_OUTPUT_RAW
 RATE_WINDOW_S = 1.0  # the outputs' rate is measured over this much vehicle time
 REQUEST_EVERY_S = 5.0  # at most one rate request this often ...

@@ -31,13 +31,7 @@ from fdid.daemon.alertlog import AlertLog
 from fdid.daemon.config import DaemonConfig
 from fdid.daemon.framer import Frame, FrameScanner
 from fdid.daemon.link import Link
-from fdid.daemon.motorfeed import (
-    ACTUATOR_OUTPUT_STATUS,
-    MAV_DATA_STREAM_RC_CHANNELS,
-    OUTPUT_IDS,
-    SERVO_OUTPUT_RAW,
-    MotorFeed,
-)
+from fdid.daemon.motorfeed import MAV_DATA_STREAM_RC_CHANNELS, MotorFeed
 from fdid.daemon.notify import Notifier
 from fdid.daemon.outputs import (
     MAV_STATE_ACTIVE,
@@ -51,6 +45,9 @@ from fdid.daemon.statefile import Learnt, StateFile
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
 from fdid.events import Event
 from fdid.imu import IMU_MSG_IDS, FrameImuDecoder, ImuDecodeError, ImuSample
+from fdid.motor_outputs import ACTUATOR_OUTPUT_STATUS_ID as ACTUATOR_OUTPUT_STATUS
+from fdid.motor_outputs import OUTPUT_MESSAGES as OUTPUT_IDS
+from fdid.motor_outputs import SERVO_OUTPUT_RAW_ID as SERVO_OUTPUT_RAW
 
 log = logging.getLogger(__name__)
 
