@@ -11,7 +11,6 @@ missing or stale. Each change is a :class:`PathChange` for the daemon to say onc
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 from fdid.events import Event
 from fdid.imu import ImuSample
@@ -61,16 +60,8 @@ class TwoPathPipeline:
         return tuple(sorted(set(self.imu.channels) | set(self.outputs.channels)))
 
     @property
-    def needs_outputs(self) -> bool:
-        return False  # it runs without them
-
-    @property
     def wants_outputs(self) -> bool:
         return True
-
-    @property
-    def bundle(self) -> Any:  # the bundle deciding now
-        return self._active.bundle
 
     @property
     def state(self) -> str:
