@@ -236,7 +236,8 @@ def test_model_gate_false_runs_the_models_on_every_window(tmp_path: Path):
     f = tmp_path / "fdid.yaml"
     f.write_text(f"models: {repo / 'models'}\nmodel_gate: false\n")
     off = load_pipeline(config_mod.load(f))
-    assert off.bundle.gate_limits is None
+    paths = [off.imu, off.outputs] if hasattr(off, "outputs") else [off]  # models/outputs/ too
+    assert all(p.bundle.gate_limits is None for p in paths)
     f.write_text(f"models: {repo / 'models'}\nmodel_gate: 1\n")
     with pytest.raises(Exception, match="model_gate"):
         config_mod.load(f)

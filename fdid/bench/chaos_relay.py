@@ -16,12 +16,14 @@ import select
 import socket
 import threading
 import time
+from collections import deque
 
 from fdid.bench.chaos_disturb import Disturbance
 from fdid.bench.chaos_frames import HIGHRES_IMU, MAGIC_V2, TIME_FIELDS, Frame, sign
 
 log = logging.getLogger(__name__)
 EPOCH_2015_S = 1420070400  # the signing timestamp's epoch
+RECENT_PORTS = 128  # senders of from_new_port held open: the last 128 ports are all different
 
 
 class Relay:
@@ -52,6 +54,8 @@ class Relay:
         self.counts = {"in": 0, "forwarded": 0, "injected": 0, "new_ports": 0, "back": 0,
                        "back_dropped": 0, "send_errors": 0}  # fmt: skip
         self.ports: set[int] = set()
+        # the latest senders stay bound, so the kernel cannot hand one of their ports out again
+        self._recent: deque[socket.socket] = deque()
         self.imu_sent: list[tuple[float, float]] = []  # (flight s, wall s) per forwarded sample
         self._stamp = 0
         self._pending: list[bytes] = []
@@ -72,8 +76,9 @@ class Relay:
             self.counts["new_ports"] += 1
         except OSError:
             self.counts["send_errors"] += 1
-        finally:
-            s.close()
+        self._recent.append(s)
+        while len(self._recent) > RECENT_PORTS:
+            self._recent.popleft().close()
 
     # --- the loop ----------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
@@ -146,3 +151,5 @@ class Relay:
         self._thread.join(2.0)
         self.front.close()
         self.back.close()
+        while self._recent:
+            self._recent.popleft().close()
