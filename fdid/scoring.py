@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy import linalg
@@ -148,3 +149,65 @@ def _cluster_peaks(d: np.ndarray, base_quantile: float = 0.5) -> np.ndarray:
     edges = np.diff(np.concatenate([[0], above.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     return np.array([d[s:e].max() for s, e in zip(starts, ends, strict=True)])
+
+
+def choose_trigger_thresholds(
+    detector_scores: list[np.ndarray],
+    evidence: list[np.ndarray] | None,
+    hours: float,
+    decision: DecisionLike,
+    rule: str | None = None,
+    floors: dict[str, float] | None = None,
+) -> dict[str, object]:
+    """Each trigger's threshold from normal flight, debounced as the Decider debounces, for an
+    equal share of ``decision.target_false_alarms_per_hour``: ``detector_scores`` (one array per
+    airborne run, the autoencoder's turns only), ``evidence`` (the classifier's fault evidence
+    of every window, per run; None: no classifier trigger). ``rule`` overrides the decision's;
+    ``floors`` (``threshold``, ``fault_threshold``, ``slow_threshold``) are lowest values allowed.
+    Returns the manifest's entries: each threshold and, under ``<name>_choice``, how it was
+    reached (:class:`ThresholdChoice` as a dict)."""
+    d = decision
+    rule = rule or d.threshold_rule
+    classifier = d.classifier_trigger and evidence is not None
+    slow = classifier and d.slow_debounce_n > 0
+    budget = d.target_false_alarms_per_hour / (1 + classifier + slow)
+    floors = floors or {}
+
+    def choose(key: str, series: list[np.ndarray]) -> None:
+        c = select_threshold(series, hours, budget, rule=rule)
+        floor = floors.get(key)
+        if floor is not None and floor > c.threshold:
+            n = int(sum(len(alarm_onsets(s, floor)) for s in series))
+            c = ThresholdChoice(floor, c.empirical, c.extrapolated, hours, budget, n)
+        out[key], out[f"{key}_choice"] = c.threshold, c.__dict__
+
+    out: dict[str, object] = {}
+    choose("threshold", [debounced(s, d.debounce_n, d.debounce_m) for s in detector_scores])
+    for key in ("fault_threshold", "slow_threshold"):
+        out[key], out[f"{key}_choice"] = None, None
+    if classifier:
+        assert evidence is not None
+        choose(
+            "fault_threshold",
+            [debounced(e, d.fault_debounce_n, d.fault_debounce_m) for e in evidence],
+        )
+        if slow:
+            choose(
+                "slow_threshold",
+                [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in evidence],
+            )
+    return out
+
+
+class DecisionLike(Protocol):
+    """What :func:`choose_trigger_thresholds` reads of a decision configuration."""
+
+    target_false_alarms_per_hour: float
+    threshold_rule: str
+    classifier_trigger: bool
+    fault_debounce_n: int
+    fault_debounce_m: int
+    slow_debounce_n: int
+    slow_debounce_m: int
+    debounce_n: int
+    debounce_m: int

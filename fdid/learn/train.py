@@ -29,7 +29,7 @@ from fdid.learn.data import (
 )
 from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
-from fdid.scoring import Mahalanobis, ThresholdChoice, debounced, select_threshold
+from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
@@ -249,39 +249,25 @@ def choose_thresholds(
     checkpoint state's threshold entries."""
     d = cfg.decision
     flights = [x for x in per_flight if len(x)]
-    slow = d.classifier_trigger and d.slow_debounce_n > 0
-    budget = d.target_false_alarms_per_hour / (1 + d.classifier_trigger + slow)
-
-    def choose(name: str, series: list[np.ndarray]) -> ThresholdChoice:
-        c = select_threshold(series, hours, budget, rule=d.threshold_rule)
-        log.info(
-            "%s threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
-            name,
-            c.threshold,
-            c.empirical,
-            c.extrapolated,
-            hours,
-        )
-        return c
-
     t0 = time.monotonic()
     errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
     scores = [maha.score(errors(norm.apply(x[:: d.detector_every]))) for x in flights]
-    ae_choice = choose("detector", [debounced(s, d.debounce_n, d.debounce_m) for s in scores])
-    out: dict[str, Any] = {"threshold": ae_choice.threshold, "threshold_choice": ae_choice.__dict__}
-    for key in ("fault_threshold", "slow_threshold"):
-        out[key], out[f"{key}_choice"] = None, None
+    ev = None
     if d.classifier_trigger:
         ev = [fault_evidence_batch(log_probs(norm.apply(x)), NONE) for x in flights]
-        fast = choose(
-            "classifier trigger", [debounced(e, d.fault_debounce_n, d.fault_debounce_m) for e in ev]
-        )
-        out["fault_threshold"], out["fault_threshold_choice"] = fast.threshold, fast.__dict__
-        if slow:
-            sl = choose(
-                "slow trigger", [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in ev]
+    out = choose_trigger_thresholds(scores, ev, hours, d)
+    for key, name in (("threshold", "detector"), ("fault_threshold", "classifier trigger"),
+                      ("slow_threshold", "slow trigger")):  # fmt: skip
+        c = out[f"{key}_choice"]
+        if c is not None:
+            log.info(
+                "%s threshold %.3f (empirical %.3f, tail %.3f) from %.2f validation flight-hours",
+                name,
+                c["threshold"],
+                c["empirical"],
+                c["extrapolated"],
+                hours,
             )
-            out["slow_threshold"], out["slow_threshold_choice"] = sl.threshold, sl.__dict__
     n = sum(len(x) for x in flights)
     log.info("thresholds: %d validation windows scored in %.0f s", n, time.monotonic() - t0)
     return out
