@@ -24,6 +24,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fdid.daemon.cli_signing",
         "make a MAVLink 2 signing key and give it to the autopilot",
     ),
+    "calibrate": (
+        "fdid.calibration.cli",
+        "fit a bundle to one vehicle from its own normal flights",
+    ),
     "gate": (
         "fdid.evaluation.cli_gate",
         "choose a bundle's model gate (no model on calm windows) on its training campaigns",

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from fdid.airborne import spans_of_frames
+from fdid.airborne import gate_windows, spans_of_frames
 from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
 from fdid.imu import IMU_SOURCES
@@ -182,6 +182,23 @@ class FlightData:
         if not xs:
             return np.zeros((0, window, len(channels)), np.float64), np.zeros(0, np.int64)
         return np.concatenate(xs), np.concatenate(ts)
+
+    def normal_runs(
+        self, window: int, stride: int, channels: list[int]
+    ) -> tuple[list[np.ndarray], float]:
+        """The windows thresholds are chosen on, as the daemon alerts by default: normal windows
+        lying wholly inside a span where the recording says armed and airborne, one (N, window,
+        C) array per span (the daemon's decision starts afresh at each take-off; empty ones are
+        left out); and those spans' normal seconds. A flight without its recording counts whole."""
+        x, t = self.windows(window, stride, channels)
+        end = self.normal_end_usec
+        normal = t < end if end is not None else np.ones(len(t), bool)
+        if self.tlog is None:
+            return [x[normal]] if normal.any() else [], self.normal_duration_s()
+        spans = self.airborne_spans()
+        span_of = gate_windows(spans, t, (window - 1) / self.grid_rate_hz)
+        runs = [x[normal & (span_of == k)] for k in range(len(spans))]
+        return [r for r in runs if len(r)], self.normal_duration_s(spans)
 
 
 def _cache_key(source: str, rate_hz: float, tlog: Path) -> str:

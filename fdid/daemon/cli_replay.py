@@ -169,6 +169,7 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
         lines.append("  no vehicle heartbeat found")
     else:
         lines.append(f"  vehicle: system {v.system_id} component {v.component_id}")
+    lines.append(_models_line(svc.pipeline))
     src = svc.selector.source
     lines.append(
         f"  IMU: {src or 'none'}, {svc.counts['imu']} samples"
@@ -231,6 +232,14 @@ def _recording_lines(rec: Any, source: str) -> list[str]:
         lines.append(f"  autopilot said at t={t / 1e6:.3f} s: {text.strip()}")
     lines += [f"  note: {n}" for n in rec.notes if not n.startswith("truncated")]
     return lines
+
+
+def _models_line(pipeline: Any) -> str:
+    """Which bundle ran: its folder, and whether ``fdid calibrate`` fitted it to a vehicle."""
+    b = getattr(pipeline, "imu", pipeline).bundle
+    cal = b.manifest.get("calibration")
+    fitted = f" (fitted by fdid calibrate on {len(cal['flights'])} flights)" if cal else ""
+    return f"  models: {b.path}{fitted}"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fdid.airborne import gate_windows
 from fdid.classes import DEFAULT_CLASSES, FaultClass
 from fdid.dataset import FlightData
 from fdid.learn.config import DataConfig
@@ -43,18 +42,10 @@ def threshold_windows(
     runs: list[np.ndarray] = []
     seconds = 0.0
     for f in flights:
-        x, t = f.windows(cfg.window, stride, ch)
-        end = f.normal_end_usec
-        normal = t < end if end is not None else np.ones(len(t), bool)
-        if f.tlog is None:
-            runs.append(x[normal])
-            seconds += f.normal_duration_s()
-            continue
-        spans = f.airborne_spans()
-        span_of = gate_windows(spans, t, (cfg.window - 1) / cfg.rate_hz)
-        runs += [x[normal & (span_of == k)] for k in range(len(spans))]
-        seconds += f.normal_duration_s(spans)
-    return [r for r in runs if len(r)], seconds / 3600.0
+        r, sec = f.normal_runs(cfg.window, stride, ch)
+        runs += r
+        seconds += sec
+    return runs, seconds / 3600.0
 
 
 @dataclass

@@ -1,0 +1,224 @@
+"""``fdid calibrate``: fit a base bundle to one vehicle from its own normal flights.
+
+    fdid calibrate --models models --logs flights/ --out models-myquad
+
+Each log (``.tlog``, ``.bin``, ``.ulg``, or a folder of them) is decoded as ``fdid replay``
+decodes it. Flights that cannot be fitted on are left out and named (a fault label, too slow,
+hardly airborne, a crash, or one that looks like a fault to the bundle fitted on the others).
+For the IMU-only bundle, and for the motor-outputs bundle in ``outputs/`` when the logs have the
+outputs, it fits what depends on the vehicle (:mod:`fdid.calibration.fit`), estimates the
+false-alarm rate by leaving one flight out at a time, and writes the bundle, ``report.txt``,
+``report.json`` and ``peaks.png`` (with matplotlib).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from fdid.errors import ConfigError, DataError
+
+log = logging.getLogger(__name__)
+RULES = ("stricter", "empirical")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Fit a model bundle to one vehicle from its own normal flights: the networks stay, the "
+        "normalisation, the detector's Mahalanobis model, the thresholds and the model gate are "
+        "fitted on the vehicle's flights, and the false-alarm rate to expect is measured by "
+        "leaving one flight out at a time. Fly 20 minutes or more of the flying the vehicle "
+        "will do (hover, turns, climbs, take-offs and landings), with no fault."
+    )
+    p.add_argument(
+        "--models",
+        default="models",
+        metavar="BASE",
+        help="the base models folder (default models/)",
+    )
+    p.add_argument(
+        "--logs",
+        nargs="+",
+        required=True,
+        metavar="PATH",
+        help="the vehicle's normal flights: .tlog, .bin, .ulg files or folders",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="where to write the bundle")
+    p.add_argument(
+        "--target-false-alarms-per-hour",
+        type=float,
+        default=None,
+        metavar="F",
+        help="false alarms per flight-hour the thresholds aim at (default: the base bundle's)",
+    )
+    p.add_argument(
+        "--rule",
+        choices=RULES,
+        default="stricter",
+        help="threshold rule: 'stricter' also extrapolates the peaks' tail, as little flight "
+        "needs (default); 'empirical': the highest peaks only",
+    )
+    p.add_argument("--source", default=None, help="IMU source (default: the bundle's)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from fdid.bundles import OUTPUTS_DIR, load_models, needs_outputs
+    from fdid.calibration import report as rep
+    from fdid.calibration.checks import check_flight
+    from fdid.calibration.write import base_entry
+
+    t0 = time.monotonic()
+    base_dir, out = Path(args.models), Path(args.out)
+    if out.resolve() == base_dir.resolve():
+        raise ConfigError("--out must not be the base bundle's folder (it would be replaced)")
+    if out.exists() and not _replaceable(out):
+        raise ConfigError(f"--out {out}: exists and is not a bundle folder; choose another")
+    models = load_models(base_dir, threads=1)
+    target = args.target_false_alarms_per_hour
+    if target is None:
+        target = models.imu.decision.target_false_alarms_per_hour
+    if not target > 0:
+        raise ConfigError("--target-false-alarms-per-hour must be above 0")
+    source = args.source or models.imu.manifest["input"].get("source", "auto")
+    flights = _load_logs(args.logs, models.imu.rate_hz, source)
+    checks = [check_flight(f, models.imu.rate_hz, False) for f in flights]
+    report: dict[str, Any] = {
+        "out": str(out),
+        "base": base_entry(models.imu, str(base_dir)),
+        "command": getattr(args, "command_line", ""),
+        "target_false_alarms_per_hour": target,
+        "threshold_rule": args.rule,
+        "bundles": [],
+        "warnings": [],
+    }
+    pairs = [("IMU-only", models.imu, out)]
+    if models.outputs is not None:
+        pairs.append(("motor-outputs", models.outputs, out / OUTPUTS_DIR))
+    for label, bundle, dest in pairs:
+        use = [f for f, c in zip(flights, checks, strict=True) if c.used]
+        if needs_outputs(bundle):
+            use = [f for f in use if f.has_outputs]
+            if not use:
+                report["warnings"].append(
+                    "no flight has the motor outputs: the motor-outputs bundle was not "
+                    "calibrated, and the daemon will run the IMU-only one on this vehicle"
+                )
+                continue
+        section, fit_checks = _calibrate(bundle, label, use, dest, target, args.rule, report)
+        for name, why in fit_checks.items():
+            c = next(c for c in checks if c.name == name)
+            c.reasons.append(why)
+        report["bundles"].append(section)
+    if not report["bundles"]:
+        raise DataError("no bundle could be calibrated")
+    stale = out / OUTPUTS_DIR
+    if len(report["bundles"]) == 1 and (stale / "manifest.json").is_file():
+        shutil.rmtree(stale)  # an earlier calibration's outputs bundle is not this one's
+    report["flights"] = rep.check_dicts(checks)
+    report["seconds"] = round(time.monotonic() - t0, 1)
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    txt = rep.text(report)
+    (out / "report.txt").write_text(txt)
+    drew = rep.figure(report, out / "peaks.png")
+    print(txt, end="")
+    print(f"written: {out}/ (bundle, report.txt, report.json{', peaks.png' if drew else ''})")
+    return 0
+
+
+def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict, dict[str, str]]:
+    """Fit one bundle; flights that look like a fault when held out are left out once, and the
+    fit done again without them. Returns its report section and those flights' reasons."""
+    from fdid.calibration import fit as cf
+    from fdid.calibration import report as rep
+    from fdid.calibration.write import write_bundle
+
+    left: dict[str, str] = {}
+    for _ in range(2):
+        if not flights:
+            why = "; ".join(left.values()) or "none usable"
+            raise DataError(f"{label} bundle: no flight left to fit on ({why})")
+        runs = [cf.flight_runs(bundle, f) for f in flights]
+        keep = [k for k, r in enumerate(runs) if r.runs]
+        flights, runs = [flights[k] for k in keep], [runs[k] for k in keep]
+        log.info(
+            "%s bundle: %d flights, %.1f min of normal airborne flight",
+            label,
+            len(runs),
+            60 * sum(r.hours for r in runs),
+        )
+        if len(runs) < 2:
+            raise DataError(
+                f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
+                "one out at a time"
+            )
+        norm = cf.fit_normaliser(runs)
+        cf.score_runs(bundle, norm, runs)
+        held = cf.leave_one_out(
+            bundle, flights, runs, norm, target, rule, lambda k, n: log.info("held out %d/%d", k, n)
+        )
+        bad = {
+            h.name: f"looks like a fault to the bundle fitted on the other flights "
+            f"({h.above_s:.1f} s above a threshold)"
+            for h in held
+            if h.fault_like
+        }
+        if len(held) - len(bad) < 2:  # too few would be left: kept, and said
+            for name, why in bad.items():
+                report["warnings"].append(
+                    f"{label} bundle: {name} {why}, but without it too few flights are left: "
+                    "kept; look at it (fdid replay) and add more normal flights"
+                )
+            bad = {}
+        if not bad:
+            break
+        left.update(bad)
+        flights = [f for f in flights if f.name not in bad]
+    fit = cf.fit_parts(bundle, norm, runs, target, rule)
+    calibration = {
+        "base": report["base"] if label == "IMU-only" else {"path": str(bundle.path)},
+        "flights": [
+            {"name": f.name, "path": str(f.tlog), "normal_s": round(r.hours * 3600, 1)}
+            for f, r in zip(flights, runs, strict=True)
+        ],
+        "left_out": left,
+        "target_false_alarms_per_hour": target,
+        "threshold_rule": rule,
+        "command": report["command"],
+    }
+    write_bundle(bundle, fit, dest, calibration)
+    base_std = [float(v) for v in bundle.normaliser.std[3:6]]
+    thr = {
+        "detector": bundle.threshold,
+        "fast": bundle.fault_threshold,
+        "slow": bundle.slow_threshold,
+    }
+    section = rep.bundle_section(label, dest, fit, thr, held, target, base_std)
+    section["left_out"] = left
+    return section, left
+
+
+def _replaceable(out: Path) -> bool:
+    """An empty folder, or one holding a bundle (an earlier calibration)."""
+    return out.is_dir() and (not any(out.iterdir()) or (out / "manifest.json").is_file())
+
+
+def _load_logs(paths: list[str], rate_hz: float, source: str) -> list:
+    from fdid.dataset import load_campaign
+
+    flights = []
+    for p in paths:
+        if not Path(p).exists():
+            raise DataError(f"{p}: no such file or folder")
+        flights += load_campaign(p, rate_hz, source)
+    names = [f.name for f in flights]
+    if len(set(names)) != len(names):  # two folders with a flight of one name: tell them apart
+        for f in flights:
+            f.name = f"{Path(str(f.tlog)).parent.name}/{f.name}"
+    if not flights:
+        raise DataError("no flights in the logs given")
+    return flights

@@ -1,0 +1,219 @@
+"""What ``fdid calibrate`` fits on a vehicle's normal flights, and the leave-one-flight-out
+estimate of its false-alarm rate.
+
+Fitted per vehicle (the networks are the base bundle's): the per-channel normalisation (so the
+vehicle's normal flight reaches the networks as the base's training flight did), the detector's
+Mahalanobis model of the autoencoder's errors, the three triggers' thresholds (chosen as training
+chooses them, never below the base bundle's) and the model gate's scales (the base's level times
+each gate feature's percentile over the vehicle's normal windows).
+
+Shapes: a *run* is (N, window, C) raw windows of one airborne span; scores are per run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdid.bundle import Bundle
+from fdid.dataset import FlightData
+from fdid.evaluation.flights import FlightOutcome, classifier_evidence, evaluate_flight
+from fdid.gate import DEFAULT_QUANTILE, calm, gate_features
+from fdid.scoring import Mahalanobis, choose_trigger_thresholds
+from fdid.windows import Normaliser
+
+log = logging.getLogger(__name__)
+BATCH = 2048
+GATE_EVERY = 4  # every 4th normal window is enough for the gate's percentiles
+FAULT_LIKE_S = 1.0  # a held-out flight above a threshold this long looks like a fault
+
+
+@dataclass
+class FlightRuns:
+    """One flight's normal airborne windows, and the networks' view of them once scored."""
+
+    name: str
+    runs: list[np.ndarray]  # raw (N, window, C) per airborne span
+    hours: float
+    errors: list[np.ndarray] | None = None  # (N', D) the autoencoder's turns, per run
+    evidence: list[np.ndarray] | None = None  # (N,) fault evidence, per run
+    gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th window
+
+    @property
+    def windows(self) -> int:
+        return sum(len(r) for r in self.runs)
+
+
+@dataclass
+class Fit:
+    """What calibration puts into the bundle."""
+
+    normaliser: Normaliser
+    scorer: Mahalanobis
+    thresholds: dict[str, object]  # choose_trigger_thresholds' entries
+    gate_limits: np.ndarray | None
+    gate_calm_share: float | None  # of the normal windows fitted on
+    hours: float
+    windows: int
+
+
+def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
+    runs, seconds = flight.normal_runs(bundle.window, bundle.stride, bundle.channels)
+    return FlightRuns(flight.name, runs, seconds / 3600.0)
+
+
+def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
+    """Per-channel mean and spread of every sample of every normal window."""
+    return Normaliser.fit(np.concatenate([r for f in flights for r in f.runs]))
+
+
+def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> None:
+    """Fill each flight's errors (the autoencoder's turns: every ``detector_every``-th window of
+    a run from its first, as training chooses thresholds), evidence and gate features."""
+    every = bundle.decision.detector_every
+    for f in flights:
+        f.errors, f.evidence, gate = [], [], []
+        for r in f.runs:
+            xn = norm.apply(r)
+            f.errors.append(_batched(bundle.errors, xn[::every]))
+            if bundle.fault_threshold is not None:
+                lp = _batched(bundle.log_probabilities, xn)
+                f.evidence.append(classifier_evidence(bundle, lp))
+            gate.append(gate_features(xn[::GATE_EVERY]))
+        f.gate = np.concatenate(gate) if gate else None
+        if bundle.fault_threshold is None:
+            f.evidence = None
+
+
+def fit_parts(
+    bundle: Bundle,
+    norm: Normaliser,
+    flights: list[FlightRuns],
+    target_per_hour: float,
+    rule: str,
+) -> Fit:
+    """Mahalanobis, thresholds and gate from scored flights (:func:`score_runs`)."""
+    errors = np.concatenate([e for f in flights for e in f.errors or []])
+    scorer = Mahalanobis().fit(errors)
+    scores = [scorer.score(e) for f in flights for e in f.errors or []]
+    evidence = None
+    if bundle.fault_threshold is not None:
+        evidence = [e for f in flights for e in f.evidence or []]
+    hours = sum(f.hours for f in flights)
+    decision = dataclasses.replace(bundle.decision, target_false_alarms_per_hour=target_per_hour)
+    floors = {"threshold": bundle.threshold}
+    if bundle.fault_threshold is not None:
+        floors["fault_threshold"] = bundle.fault_threshold
+    if bundle.slow_threshold is not None:
+        floors["slow_threshold"] = bundle.slow_threshold
+    thresholds = choose_trigger_thresholds(scores, evidence, hours, decision, rule, floors)
+    limits, share = None, None
+    level = _gate_level(bundle)
+    feats = [f.gate for f in flights if f.gate is not None and len(f.gate)]
+    if level is not None and feats:
+        g = np.concatenate(feats)
+        limits = level * np.maximum(np.percentile(g, _gate_quantile(bundle), axis=0), 1e-9)
+        share = float(calm(g, limits).mean())
+    return Fit(norm, scorer, thresholds, limits, share, hours, sum(f.windows for f in flights))
+
+
+def calibrated(bundle: Bundle, fit: Fit) -> Bundle:
+    """The base bundle with the fitted parts in place (the same ONNX sessions)."""
+    t = fit.thresholds
+    return dataclasses.replace(
+        bundle,
+        normaliser=fit.normaliser,
+        scorer=fit.scorer,
+        threshold=float(t["threshold"]),  # type: ignore[arg-type]
+        fault_threshold=None if t["fault_threshold"] is None else float(t["fault_threshold"]),  # type: ignore[arg-type]
+        slow_threshold=None if t["slow_threshold"] is None else float(t["slow_threshold"]),  # type: ignore[arg-type]
+        gate_limits=fit.gate_limits,
+    )
+
+
+@dataclass
+class HeldOut:
+    """One flight run by the bundle fitted on all the others."""
+
+    name: str
+    hours: float
+    false_alarms: int
+    peaks: dict[str, float]  # each trigger's highest debounced score over its threshold
+    above_s: float  # seconds of windows above a threshold
+    fault_like: bool
+
+
+def leave_one_out(
+    bundle: Bundle,
+    flights: list[FlightData],
+    runs: list[FlightRuns],
+    norm: Normaliser,
+    target_per_hour: float,
+    rule: str,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[HeldOut]:
+    """Each flight run as the daemon would run it (:func:`evaluate_flight`) by the bundle whose
+    Mahalanobis model, thresholds and gate were fitted on the other flights (the normalisation,
+    a mean and spread over every flight, is shared: one flight moves it little)."""
+    out = []
+    for k, (flight, fr) in enumerate(zip(flights, runs, strict=True)):
+        others = [r for j, r in enumerate(runs) if j != k]
+        b = calibrated(bundle, fit_parts(bundle, norm, others, target_per_hour, rule))
+        o = evaluate_flight(b, flight)
+        out.append(_held_out(b, fr, o))
+        if progress is not None:
+            progress(k + 1, len(flights))
+    return out
+
+
+def _held_out(b: Bundle, fr: FlightRuns, o: FlightOutcome) -> HeldOut:
+    from fdid.scoring import debounced
+
+    d = b.decision
+    normal = o.roc_label == 0
+    every = np.zeros(len(o.scores), bool)
+    every[:: d.detector_every] = True  # near enough to the daemon's turns for a peak
+    peaks = {
+        "detector": _peak(
+            debounced(o.scores[normal & every], d.debounce_n, d.debounce_m), b.threshold
+        )
+    }
+    if o.evidence is not None and b.fault_threshold is not None:
+        ev = o.evidence[normal]
+        peaks["fast"] = _peak(
+            debounced(ev, d.fault_debounce_n, d.fault_debounce_m), b.fault_threshold
+        )
+        if b.slow_threshold is not None:
+            peaks["slow"] = _peak(
+                debounced(ev, d.slow_debounce_n, d.slow_debounce_m), b.slow_threshold
+            )
+    above_s = float(np.sum(o.detection[normal] > 1.0)) * b.stride / b.rate_hz
+    return HeldOut(fr.name, fr.hours, o.false_alarms, peaks, above_s, above_s >= FAULT_LIKE_S)
+
+
+def _peak(series: np.ndarray, threshold: float) -> float:
+    s = series[np.isfinite(series)]
+    return float(s.max() / threshold) if len(s) else 0.0
+
+
+def _gate_level(bundle: Bundle) -> float | None:
+    gate = bundle.manifest["classifier"].get("gate")
+    if gate is None or bundle.gate_limits is None:
+        return None
+    return float(gate["choice"]["level"])
+
+
+def _gate_quantile(bundle: Bundle) -> float:
+    gate = bundle.manifest["classifier"].get("gate") or {}
+    return float((gate.get("choice") or {}).get("quantile", DEFAULT_QUANTILE))
+
+
+def _batched(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
+    """fn over (N ≥ 1, window, C) windows, BATCH at a time."""
+    return np.concatenate(
+        [fn(np.ascontiguousarray(x[i : i + BATCH])) for i in range(0, len(x), BATCH)]
+    )

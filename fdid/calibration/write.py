@@ -1,0 +1,67 @@
+"""A calibrated bundle on disk: the base's ONNX files copied, its manifest with the fitted parts
+in place and a ``calibration`` entry naming the base bundle and the flights it was fitted on."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from fdid import __version__
+from fdid.bundle import MANIFEST, Bundle, load_bundle, sha256_file
+from fdid.calibration.fit import Fit
+from fdid.errors import BundleError
+
+
+def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any]) -> Path:
+    """Write ``out`` (replacing a bundle there) and load it back as the daemon would."""
+    m = json.loads(json.dumps(base.manifest))  # a deep copy
+    t = fit.thresholds
+    m["normalisation"] = fit.normaliser.as_dict()
+    det = m["detector"]
+    det["mahalanobis_mean"] = [float(v) for v in fit.scorer.mean_]
+    det["mahalanobis_inv_cov"] = fit.scorer.inv_cov_.tolist()
+    det["threshold"], det["threshold_choice"] = t["threshold"], t["threshold_choice"]
+    cl = m["classifier"]
+    for key in ("fault_threshold", "slow_threshold"):
+        cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
+    if fit.gate_limits is not None:
+        gate = cl["gate"]
+        gate["limits"] = [float(v) for v in fit.gate_limits]
+        gate["choice"] = {
+            **gate["choice"],
+            "scales_from": "the vehicle's normal windows (fdid calibrate)",
+            "calm_share_normal": fit.gate_calm_share,
+            "normal_windows": fit.windows,
+        }
+    elif "gate" in cl:
+        del cl["gate"]
+    m["decision"]["target_false_alarms_per_hour"] = calibration["target_false_alarms_per_hour"]
+    m["decision"]["threshold_rule"] = calibration["threshold_rule"]
+    m["calibration"] = {**calibration, "fdid_version": __version__}
+    out.mkdir(parents=True, exist_ok=True)
+    for name, digest in m["files"].items():
+        shutil.copyfile(base.path / name, out / name)
+        if sha256_file(out / name) != digest:
+            raise BundleError(f"{out / name}: the copy differs from the base bundle's file")
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(m, indent=1) + "\n")
+    tmp.replace(out / MANIFEST)
+    load_bundle(out)  # as the daemon will: a bundle that does not load is no result
+    return out
+
+
+def base_entry(base: Bundle, given: str) -> dict[str, Any]:
+    """How the calibrated manifest names its base bundle."""
+    return {
+        "path": given,
+        "manifest_sha256": sha256_file(base.path / MANIFEST),
+        "files": dict(base.manifest["files"]),
+        "training_data": base.manifest.get("training", {}).get("data", []),
+        "thresholds": {
+            "detector": base.threshold,
+            "fast": base.fault_threshold,
+            "slow": base.slow_threshold,
+        },
+    }

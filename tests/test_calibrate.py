@@ -1,0 +1,200 @@
+"""``fdid calibrate``: the checks that leave flights out, the fit (normalisation, thresholds never
+below the base's), the leave-one-out report, and the written bundle loaded by the daemon."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdid.calibration.checks import CRASH_G, G_MSS, check_flight
+from fdid.calibration.report import poisson_upper_95
+from fdid.dataset import FlightData
+
+RATE_HZ = 100.0
+REPO = Path(__file__).resolve().parents[1]
+MODELS = REPO / "models"
+
+
+def _flight(
+    seconds: float = 60.0, label: dict | None = None, imu_rate: float = 200.0, spike_g: float = 0
+) -> FlightData:
+    n = int(seconds * RATE_HZ)
+    t = 10_000_000 + np.arange(n, dtype=np.int64) * 10_000
+    v = np.zeros((n, 9), np.float32)
+    v[:, 2] = -G_MSS
+    if spike_g:
+        v[n // 2 : n // 2 + 5, 2] = -spike_g * G_MSS
+    return FlightData(
+        "f", "c", label or {"fault": {"kind": "none", "motors": []}}, t, v, np.zeros(n, np.int64),
+        spans=((int(t[0]), None),), rate_hz=RATE_HZ, imu_rate_hz=imu_rate,
+    )  # fmt: skip
+
+
+def test_a_plain_normal_flight_is_used():
+    c = check_flight(_flight(), RATE_HZ, needs_outputs=False)
+    assert c.used and c.reasons == []
+    assert c.airborne_s == pytest.approx(59.0, abs=0.1)  # the first second is the warm-up
+    assert c.peak_g == pytest.approx(1.0, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("flight", "needs_outputs", "says"),
+    [
+        (_flight(label={"fault": {"kind": "prop_loss", "motors": [2]}}), False, "had a fault"),
+        (_flight(label={"fault": {"kind": "none", "motors": []},
+                        "persistent_fault": {"kind": "propeller_damage", "motors": [1]}}),
+         False, "fault throughout"),
+        (_flight(imu_rate=50.0), False, "too slow: its IMU runs at 50 Hz"),
+        (_flight(seconds=15.0), False, "not airborne"),
+        (_flight(spike_g=CRASH_G + 4), False, "looks like a crash"),
+        (_flight(), True, "no motor outputs"),
+    ],
+)  # fmt: skip
+def test_flights_that_cannot_be_fitted_on_are_left_out_saying_why(flight, needs_outputs, says):
+    c = check_flight(flight, RATE_HZ, needs_outputs)
+    assert not c.used
+    assert any(says in r for r in c.reasons), c.reasons
+
+
+def test_a_vibration_spike_is_no_crash():
+    """One sample at 10 g is a knock or vibration, not a crash: the check averages over 30 ms."""
+    f = _flight()
+    f.values[3000, 2] = -10 * G_MSS
+    assert check_flight(f, RATE_HZ, False).used
+
+
+def test_poisson_bound():
+    assert poisson_upper_95(0) == pytest.approx(2.996, abs=1e-3)
+    assert poisson_upper_95(1) == pytest.approx(4.744, abs=1e-3)
+
+
+# --- end to end, with the shipped models and real simulated flights ------------------------
+
+
+@pytest.fixture(scope="module")
+def vehicle_flights(tmp_path_factory) -> Path:
+    """Four normal flights of 45 s of the camera14 preset (a vehicle the models never saw), and
+    a fifth with a motor loss and no label (a user's log that holds a fault)."""
+    pytest.importorskip("jsbsim")
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    if not (MODELS / "manifest.json").is_file():
+        pytest.skip("no model bundle in models/ (make models)")
+    root = tmp_path_factory.mktemp("vehicle")
+    normal, faults = root / "normal", root / "faults"
+    spec = CampaignSpec(flights=4, seed=77, duration_s=45.0, kinds=("none",),
+                        vehicles=("camera14",))  # fmt: skip
+    run_campaign(spec, normal, workers=2, progress=False)
+    spec = CampaignSpec(flights=1, seed=78, duration_s=60.0, kinds=("prop_loss",),
+                        vehicles=("camera14",))  # fmt: skip
+    run_campaign(spec, faults, workers=1, progress=False)
+    logs = root / "logs"
+    logs.mkdir()
+    for p in sorted(normal.glob("flight_*")):
+        shutil.copy(p, logs / p.name)
+    tlog = next(faults.glob("flight_*.tlog"))
+    shutil.copy(tlog, logs / "unlabelled_loss.tlog")  # its label is not copied
+    return logs
+
+
+@pytest.fixture(scope="module")
+def calibrated(vehicle_flights: Path, tmp_path_factory) -> tuple[Path, int]:
+    from fdid.cli import main
+
+    out = tmp_path_factory.mktemp("cal") / "bundle"
+    rc = main(["calibrate", "--models", str(MODELS), "--logs", str(vehicle_flights),
+               "--out", str(out)])  # fmt: skip
+    return out, rc
+
+
+def test_calibrate_writes_a_bundle_the_daemon_loads(calibrated):
+    from fdid.bundles import load_models
+
+    out, rc = calibrated
+    assert rc == 0
+    models = load_models(out)
+    assert models.outputs is not None  # the flights have the outputs: both bundles calibrated
+    base = json.loads((MODELS / "manifest.json").read_text())
+    m = json.loads((out / "manifest.json").read_text())
+    cal = m["calibration"]
+    assert cal["base"]["manifest_sha256"] and cal["base"]["path"] == str(MODELS)
+    assert len(cal["flights"]) == 4 and all(f["normal_s"] > 20 for f in cal["flights"])
+    assert m["files"] == base["files"]  # the same networks
+    assert m["normalisation"] != base["normalisation"]
+    # never more sensitive than the base bundle: each threshold at or above the base's
+    assert m["detector"]["threshold"] >= base["detector"]["threshold"]
+    for key in ("fault_threshold", "slow_threshold"):
+        assert m["classifier"][key] >= base["classifier"][key]
+
+
+def test_the_normalisation_is_the_vehicles_own(calibrated, vehicle_flights):
+    from fdid.bundle import load_bundle
+    from fdid.dataset import load_campaign
+
+    out, _ = calibrated
+    b = load_bundle(out)
+    used = {f["name"] for f in json.loads((out / "manifest.json").read_text())["calibration"]
+            ["flights"]}  # fmt: skip
+    flights = [f for f in load_campaign(vehicle_flights, b.rate_hz) if f.name in used]
+    runs = [r for f in flights for r in f.normal_runs(b.window, b.stride, b.channels)[0]]
+    x = np.concatenate(runs).reshape(-1, len(b.channels)).astype(np.float64)
+    np.testing.assert_allclose(b.normaliser.mean, x.mean(axis=0), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(b.normaliser.std, x.std(axis=0), rtol=1e-5)
+
+
+def test_the_unlabelled_loss_is_found_and_left_out(calibrated):
+    out, _ = calibrated
+    report = json.loads((out / "report.json").read_text())
+    by_name = {f["name"]: f for f in report["flights"]}
+    loss = by_name["unlabelled_loss"]
+    assert not loss["used"]
+    assert any("crash" in r or "looks like a fault" in r for r in loss["reasons"]), loss
+    assert sum(f["used"] for f in report["flights"]) == 4
+
+
+def test_the_report_says_the_held_out_false_alarm_rate(calibrated):
+    out, _ = calibrated
+    report = json.loads((out / "report.json").read_text())
+    for b in report["bundles"]:
+        loo = b["leave_one_out"]
+        assert loo["hours"] == pytest.approx(sum(f["hours"] for f in b["flights"]), rel=1e-3)
+        assert loo["false_alarms"] == sum(f["false_alarms"] for f in b["flights"])
+        assert loo["per_hour_upper_95"] >= loo["per_hour"]
+        assert any("minutes of normal flight" in w for w in b["warnings"])  # 2.6 min < 10
+        assert set(b["flights"][0]["peaks_over_threshold"]) == {"detector", "fast", "slow"}
+    text = (out / "report.txt").read_text()
+    assert "leave one flight out" in text and "left out unlabelled_loss" in text
+
+
+def test_replay_runs_the_calibrated_bundle(calibrated, vehicle_flights, capsys):
+    from fdid.cli import main
+
+    out, _ = calibrated
+    tlog = sorted(vehicle_flights.glob("flight_*.tlog"))[0]
+    capsys.readouterr()
+    assert main(["replay", str(tlog), "--models", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert f"models: {out} (fitted by fdid calibrate on 4 flights)" in said
+    assert "MOTOR OUTPUTS IN USE" in said  # the calibrated outputs bundle decided
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--out", str(MODELS)], "must not be the base"),
+        (["--logs", "/nonexistent/flight.tlog"], "no such file"),
+    ],
+)
+def test_bad_arguments_are_one_clear_error(args, says, tmp_path, capsys):
+    from fdid.cli import main
+
+    argv = ["calibrate", "--models", str(MODELS), "--logs", str(tmp_path), "--out",
+            str(tmp_path / "o"), *args]  # fmt: skip
+    if not (MODELS / "manifest.json").is_file():
+        pytest.skip("no model bundle in models/ (make models)")
+    assert main(argv) == 2
+    assert says in capsys.readouterr().err
