@@ -169,7 +169,7 @@ def summary(replay: Replay, path: Path, frames: int) -> str:
         lines.append("  no vehicle heartbeat found")
     else:
         lines.append(f"  vehicle: system {v.system_id} component {v.component_id}")
-    lines.append(_models_line(svc.pipeline))
+    lines += _models_line(svc.pipeline)
     src = svc.selector.source
     lines.append(
         f"  IMU: {src or 'none'}, {svc.counts['imu']} samples"
@@ -234,12 +234,14 @@ def _recording_lines(rec: Any, source: str) -> list[str]:
     return lines
 
 
-def _models_line(pipeline: Any) -> str:
+def _models_line(pipeline: Any) -> list[str]:
     """Which bundle ran: its folder, and whether ``fdid calibrate`` fitted it to a vehicle."""
-    b = getattr(pipeline, "imu", pipeline).bundle
+    b = getattr(getattr(pipeline, "imu", pipeline), "bundle", None)
+    if b is None:  # a pipeline of no bundle (tests)
+        return []
     cal = b.manifest.get("calibration")
     fitted = f" (fitted by fdid calibrate on {len(cal['flights'])} flights)" if cal else ""
-    return f"  models: {b.path}{fitted}"
+    return [f"  models: {b.path}{fitted}"]
 
 
 def run(args: argparse.Namespace) -> int:
