@@ -124,26 +124,35 @@ def test_calibrate_writes_a_bundle_the_daemon_loads(calibrated):
     assert cal["base"]["manifest_sha256"] and cal["base"]["path"] == str(MODELS)
     assert len(cal["flights"]) == 4 and all(f["normal_s"] > 20 for f in cal["flights"])
     assert m["files"] == base["files"]  # the same networks
-    assert m["normalisation"] != base["normalisation"]
+    assert m["detector"]["mahalanobis_mean"] != base["detector"]["mahalanobis_mean"]  # refitted
     # never more sensitive than the base bundle: each threshold at or above the base's
     assert m["detector"]["threshold"] >= base["detector"]["threshold"]
     for key in ("fault_threshold", "slow_threshold"):
         assert m["classifier"][key] >= base["classifier"][key]
 
 
-def test_the_normalisation_is_the_vehicles_own(calibrated, vehicle_flights):
+def test_the_normalisation_is_the_one_the_held_out_flights_chose(calibrated, vehicle_flights):
     from fdid.bundle import load_bundle
     from fdid.dataset import load_campaign
 
     out, _ = calibrated
-    b = load_bundle(out)
-    used = {f["name"] for f in json.loads((out / "manifest.json").read_text())["calibration"]
-            ["flights"]}  # fmt: skip
-    flights = [f for f in load_campaign(vehicle_flights, b.rate_hz) if f.name in used]
-    runs = [r for f in flights for r in f.normal_runs(b.window, b.stride, b.channels)[0]]
-    x = np.concatenate(runs).reshape(-1, len(b.channels)).astype(np.float64)
-    np.testing.assert_allclose(b.normaliser.mean, x.mean(axis=0), rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(b.normaliser.std, x.std(axis=0), rtol=1e-5)
+    for sub in ("", "outputs"):
+        b = load_bundle(out / sub)
+        cal = json.loads((out / sub / "manifest.json").read_text())["calibration"]
+        tried = cal["normalisation_candidates"]
+        assert set(tried) == {"vehicle", "base"}
+        best = min(tried, key=lambda k: (tried[k]["false_alarms"], tried[k]["mean_peak"]))
+        assert cal["normalisation"] == best
+        if best == "base":
+            base = load_bundle(MODELS / sub)
+            np.testing.assert_array_equal(b.normaliser.mean, base.normaliser.mean)
+            continue
+        used = {f["name"] for f in cal["flights"]}
+        flights = [f for f in load_campaign(vehicle_flights, b.rate_hz) if f.name in used]
+        runs = [r for f in flights for r in f.normal_runs(b.window, b.stride, b.channels)[0]]
+        x = np.concatenate(runs).reshape(-1, len(b.channels)).astype(np.float64)
+        np.testing.assert_allclose(b.normaliser.mean, x.mean(axis=0), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(b.normaliser.std, x.std(axis=0), rtol=1e-5)
 
 
 def test_the_unlabelled_loss_is_found_and_left_out(calibrated):
@@ -198,3 +207,15 @@ def test_bad_arguments_are_one_clear_error(args, says, tmp_path, capsys):
         pytest.skip("no model bundle in models/ (make models)")
     assert main(argv) == 2
     assert says in capsys.readouterr().err
+
+
+def test_the_held_out_flights_choose_the_normalisation():
+    from fdid.calibration.fit import Candidate, HeldOut, best
+    from fdid.windows import Normaliser
+
+    def cand(name, alarms, peak):
+        held = [HeldOut("f", 0.1, alarms, {"detector": peak, "fast": peak / 2}, 0.0, False)]
+        return Candidate(name, Normaliser(np.zeros(1), np.ones(1)), [], held)
+
+    assert best([cand("vehicle", 2, 0.5), cand("base", 0, 0.9)]).name == "base"
+    assert best([cand("vehicle", 1, 0.7), cand("base", 1, 0.8)]).name == "vehicle"

@@ -59,9 +59,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--rule",
         choices=RULES,
-        default="stricter",
-        help="threshold rule: 'stricter' also extrapolates the peaks' tail, as little flight "
-        "needs (default); 'empirical': the highest peaks only",
+        default=None,
+        help="threshold rule (default: the base bundle's, empirical): 'empirical' takes the "
+        "highest peaks of normal flight; 'stricter' also extrapolates their exponential tail, "
+        "which is far less sensitive (on a simulated 14-inch quad it slowed detection from 57 "
+        "to 400 ms)",
     )
     p.add_argument("--source", default=None, help="IMU source (default: the bundle's)")
 
@@ -84,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         target = models.imu.decision.target_false_alarms_per_hour
     if not target > 0:
         raise ConfigError("--target-false-alarms-per-hour must be above 0")
+    rule = args.rule or models.imu.decision.threshold_rule
     source = args.source or models.imu.manifest["input"].get("source", "auto")
     flights = _load_logs(args.logs, models.imu.rate_hz, source)
     checks = [check_flight(f, models.imu.rate_hz, False) for f in flights]
@@ -92,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         "base": base_entry(models.imu, str(base_dir)),
         "command": getattr(args, "command_line", ""),
         "target_false_alarms_per_hour": target,
-        "threshold_rule": args.rule,
+        "threshold_rule": rule,
         "bundles": [],
         "warnings": [],
     }
@@ -109,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                     "calibrated, and the daemon will run the IMU-only one on this vehicle"
                 )
                 continue
-        section, fit_checks = _calibrate(bundle, label, use, dest, target, args.rule, report)
+        section, fit_checks = _calibrate(bundle, label, use, dest, target, rule, report)
         for name, why in fit_checks.items():
             c = next(c for c in checks if c.name == name)
             c.reasons.append(why)
@@ -156,10 +159,16 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        norm = cf.fit_normaliser(runs)
-        cf.score_runs(bundle, norm, runs)
-        held = cf.leave_one_out(
-            bundle, flights, runs, norm, target, rule, lambda k, n: log.info("held out %d/%d", k, n)
+        cands = cf.candidates(bundle, flights, runs, target, rule, _progress(label))
+        chosen = cf.best(cands)
+        norm, runs, held = chosen.norm, chosen.runs, chosen.held
+        log.info(
+            "%s bundle: the %s normalisation (held out: %s)",
+            label,
+            chosen.name,
+            ", ".join(
+                f"{c.name} {c.false_alarms} alarms, mean peak {c.mean_peak:.2f}" for c in cands
+            ),
         )
         bad = {
             h.name: f"looks like a fault to the bundle fitted on the other flights "
@@ -186,6 +195,8 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
             for f, r in zip(flights, runs, strict=True)
         ],
         "left_out": left,
+        "normalisation": chosen.name,
+        "normalisation_candidates": {c.name: c.summary() for c in cands},
         "target_false_alarms_per_hour": target,
         "threshold_rule": rule,
         "command": report["command"],
@@ -199,7 +210,19 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
     }
     section = rep.bundle_section(label, dest, fit, thr, held, target, base_std)
     section["left_out"] = left
+    section["normalisation"] = {"chosen": chosen.name, **calibration["normalisation_candidates"]}
     return section, left
+
+
+def _progress(label: str):
+    """Progress lines: each held-out flight, for each normalisation tried."""
+    t0 = time.monotonic()
+
+    def say(k: int, n: int) -> None:
+        if k == n or k % 5 == 0:
+            log.info("%s bundle: held out %d/%d (%.0f s)", label, k, n, time.monotonic() - t0)
+
+    return say
 
 
 def _replaceable(out: Path) -> bool:

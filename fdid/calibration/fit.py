@@ -71,22 +71,30 @@ def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
     return Normaliser.fit(np.concatenate([r for f in flights for r in f.runs]))
 
 
-def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> None:
-    """Fill each flight's errors (the autoencoder's turns: every ``detector_every``-th window of
-    a run from its first, as training chooses thresholds), evidence and gate features."""
+def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> list[FlightRuns]:
+    """The flights scored under ``norm``: errors (the autoencoder's turns: every
+    ``detector_every``-th window of a run from its first, as training chooses thresholds),
+    evidence and gate features."""
     every = bundle.decision.detector_every
+    out = []
     for f in flights:
-        f.errors, f.evidence, gate = [], [], []
+        errors, evidence, gate = [], [], []
         for r in f.runs:
             xn = norm.apply(r)
-            f.errors.append(_batched(bundle.errors, xn[::every]))
+            errors.append(_batched(bundle.errors, xn[::every]))
             if bundle.fault_threshold is not None:
                 lp = _batched(bundle.log_probabilities, xn)
-                f.evidence.append(classifier_evidence(bundle, lp))
+                evidence.append(classifier_evidence(bundle, lp))
             gate.append(gate_features(xn[::GATE_EVERY]))
-        f.gate = np.concatenate(gate) if gate else None
-        if bundle.fault_threshold is None:
-            f.evidence = None
+        out.append(
+            dataclasses.replace(
+                f,
+                errors=errors,
+                evidence=evidence if bundle.fault_threshold is not None else None,
+                gate=np.concatenate(gate) if gate else None,
+            )
+        )
+    return out
 
 
 def fit_parts(
@@ -217,3 +225,51 @@ def _batched(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarra
     return np.concatenate(
         [fn(np.ascontiguousarray(x[i : i + BATCH])) for i in range(0, len(x), BATCH)]
     )
+
+
+@dataclass
+class Candidate:
+    """One way to normalise the vehicle's windows, with its flights held out one at a time."""
+
+    name: str  # "vehicle": its own mean and spread; "base": the base bundle's
+    norm: Normaliser
+    runs: list[FlightRuns]  # scored under ``norm``
+    held: list[HeldOut]
+
+    @property
+    def false_alarms(self) -> int:
+        return sum(h.false_alarms for h in self.held)
+
+    @property
+    def mean_peak(self) -> float:
+        """Mean over the held-out flights of their highest peak over its threshold."""
+        return float(np.mean([max(h.peaks.values()) for h in self.held]))
+
+    def summary(self) -> dict[str, object]:
+        return {"false_alarms": self.false_alarms, "mean_peak": round(self.mean_peak, 3)}
+
+
+def candidates(
+    bundle: Bundle,
+    flights: list[FlightData],
+    runs: list[FlightRuns],
+    target_per_hour: float,
+    rule: str,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Candidate]:
+    """Both normalisations, each held out flight by flight. The vehicle's own brings a
+    vehicle's normal flight to where the base's training flight was (motor commands above all:
+    hover throttle differs from vehicle to vehicle); the base's keeps what the networks learnt
+    about sizes (a bigger vehicle turns more slowly). Which travels better differs by vehicle
+    and bundle, so the held-out flights choose (:func:`best`)."""
+    out = []
+    for name, norm in (("vehicle", fit_normaliser(runs)), ("base", bundle.normaliser)):
+        scored = score_runs(bundle, norm, runs)
+        held = leave_one_out(bundle, flights, scored, norm, target_per_hour, rule, progress)
+        out.append(Candidate(name, norm, scored, held))
+    return out
+
+
+def best(cands: list[Candidate]) -> Candidate:
+    """Fewest held-out false alarms; then the lowest peaks over the thresholds."""
+    return min(cands, key=lambda c: (c.false_alarms, c.mean_peak))

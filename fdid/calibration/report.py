@@ -117,6 +117,14 @@ def text(report: dict[str, Any]) -> str:
             f"  fitted on {b['normal_minutes']:.1f} min of normal airborne flight "
             f"({b['windows']} windows)"
         )
+        nz = b.get("normalisation")
+        if nz:
+            tried = ", ".join(
+                f"{k}'s: {v['false_alarms']} alarm(s), mean peak {v['mean_peak']:.2f}"
+                for k, v in nz.items()
+                if k != "chosen"
+            )
+            lines.append(f"  normalisation: the {nz['chosen']}'s (held out, {tried})")
         th = ", ".join(
             f"{n} {v['value']:.3f} (base {v['base']:.3f})"
             for n, v in b["thresholds"].items()
