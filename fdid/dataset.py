@@ -191,14 +191,23 @@ class FlightData:
         C) array per span (the daemon's decision starts afresh at each take-off; empty ones are
         left out); and those spans' normal seconds. A flight without its recording counts whole."""
         x, t = self.windows(window, stride, channels)
+        runs, seconds = self.normal_run_index(t, window)
+        return [x[r] for r in runs], seconds
+
+    def normal_run_index(self, end_usec: np.ndarray, window: int) -> tuple[list[np.ndarray], float]:
+        """:meth:`normal_runs` as index arrays into the windows ending at ``end_usec``."""
+        t = end_usec
         end = self.normal_end_usec
         normal = t < end if end is not None else np.ones(len(t), bool)
         if self.tlog is None:
-            return [x[normal]] if normal.any() else [], self.normal_duration_s()
-        spans = self.airborne_spans()
-        span_of = gate_windows(spans, t, (window - 1) / self.grid_rate_hz)
-        runs = [x[normal & (span_of == k)] for k in range(len(spans))]
-        return [r for r in runs if len(r)], self.normal_duration_s(spans)
+            runs = [np.flatnonzero(normal)]
+            seconds = self.normal_duration_s()
+        else:
+            spans = self.airborne_spans()
+            span_of = gate_windows(spans, t, (window - 1) / self.grid_rate_hz)
+            runs = [np.flatnonzero(normal & (span_of == k)) for k in range(len(spans))]
+            seconds = self.normal_duration_s(spans)
+        return [r for r in runs if len(r)], seconds
 
 
 def _cache_key(source: str, rate_hz: float, tlog: Path) -> str:

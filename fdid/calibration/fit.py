@@ -21,27 +21,34 @@ import numpy as np
 
 from fdid.bundle import Bundle
 from fdid.dataset import FlightData
-from fdid.evaluation.flights import FlightOutcome, classifier_evidence, evaluate_flight
+from fdid.evaluation.flights import (
+    FlightOutcome,
+    classifier_evidence,
+    evaluate_flight,
+    network_outputs,
+)
 from fdid.gate import DEFAULT_QUANTILE, calm, gate_features
 from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.windows import Normaliser
 
 log = logging.getLogger(__name__)
-BATCH = 2048
 GATE_EVERY = 4  # every 4th normal window is enough for the gate's percentiles
 FAULT_LIKE_S = 1.0  # a held-out flight above a threshold this long looks like a fault
 
 
 @dataclass
 class FlightRuns:
-    """One flight's normal airborne windows, and the networks' view of them once scored."""
+    """One flight's windows, which of them are normal airborne flight, and once scored under a
+    normalisation the networks' outputs on every one of them."""
 
     name: str
-    runs: list[np.ndarray]  # raw (N, window, C) per airborne span
+    flight: FlightData
+    x: np.ndarray  # (N, window, C) raw windows of the whole flight
+    runs: list[np.ndarray]  # index arrays into x: the normal airborne windows of each span
     hours: float
-    errors: list[np.ndarray] | None = None  # (N', D) the autoencoder's turns, per run
-    evidence: list[np.ndarray] | None = None  # (N,) fault evidence, per run
-    gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th window
+    errors: np.ndarray | None = None  # (N, D) the detector's error vectors
+    logp: np.ndarray | None = None  # (N, K) the classifier's log-probabilities
+    gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th normal window
 
     @property
     def windows(self) -> int:
@@ -62,38 +69,26 @@ class Fit:
 
 
 def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
-    runs, seconds = flight.normal_runs(bundle.window, bundle.stride, bundle.channels)
-    return FlightRuns(flight.name, runs, seconds / 3600.0)
+    x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
+    runs, seconds = flight.normal_run_index(t, bundle.window)
+    return FlightRuns(flight.name, flight, x, runs, seconds / 3600.0)
 
 
 def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
     """Per-channel mean and spread of every sample of every normal window."""
-    return Normaliser.fit(np.concatenate([r for f in flights for r in f.runs]))
+    return Normaliser.fit(np.concatenate([f.x[r] for f in flights for r in f.runs]))
 
 
 def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> list[FlightRuns]:
-    """The flights scored under ``norm``: errors (the autoencoder's turns: every
-    ``detector_every``-th window of a run from its first, as training chooses thresholds),
-    evidence and gate features."""
-    every = bundle.decision.detector_every
+    """The flights scored under ``norm``: both networks on every window (once: the
+    leave-one-out runs reuse them) and the gate's features of the normal ones."""
     out = []
     for f in flights:
-        errors, evidence, gate = [], [], []
-        for r in f.runs:
-            xn = norm.apply(r)
-            errors.append(_batched(bundle.errors, xn[::every]))
-            if bundle.fault_threshold is not None:
-                lp = _batched(bundle.log_probabilities, xn)
-                evidence.append(classifier_evidence(bundle, lp))
-            gate.append(gate_features(xn[::GATE_EVERY]))
-        out.append(
-            dataclasses.replace(
-                f,
-                errors=errors,
-                evidence=evidence if bundle.fault_threshold is not None else None,
-                gate=np.concatenate(gate) if gate else None,
-            )
-        )
+        xn = norm.apply(f.x)
+        errors, logp = network_outputs(bundle, xn)
+        normal = np.concatenate(f.runs) if f.runs else np.zeros(0, np.int64)
+        gate = gate_features(xn[normal[::GATE_EVERY]]) if len(normal) else None
+        out.append(dataclasses.replace(f, errors=errors, logp=logp, gate=gate))
     return out
 
 
@@ -104,13 +99,20 @@ def fit_parts(
     target_per_hour: float,
     rule: str,
 ) -> Fit:
-    """Mahalanobis, thresholds and gate from scored flights (:func:`score_runs`)."""
-    errors = np.concatenate([e for f in flights for e in f.errors or []])
-    scorer = Mahalanobis().fit(errors)
-    scores = [scorer.score(e) for f in flights for e in f.errors or []]
+    """Mahalanobis, thresholds and gate from scored flights (:func:`score_runs`): the
+    detector's turns are every ``detector_every``-th window of a run from its first, as
+    training chooses thresholds; the classifier's evidence is every window's."""
+    every = bundle.decision.detector_every
+    turns = [f.errors[r[::every]] for f in flights for r in f.runs]  # type: ignore[index]
+    scorer = Mahalanobis().fit(np.concatenate(turns))
+    scores = [scorer.score(e) for e in turns]
     evidence = None
     if bundle.fault_threshold is not None:
-        evidence = [e for f in flights for e in f.evidence or []]
+        evidence = [
+            classifier_evidence(bundle, f.logp[r])  # type: ignore[index]
+            for f in flights
+            for r in f.runs
+        ]
     hours = sum(f.hours for f in flights)
     decision = dataclasses.replace(bundle.decision, target_false_alarms_per_hour=target_per_hour)
     floors = {"threshold": bundle.threshold}
@@ -171,7 +173,7 @@ def leave_one_out(
     for k, (flight, fr) in enumerate(zip(flights, runs, strict=True)):
         others = [r for j, r in enumerate(runs) if j != k]
         b = calibrated(bundle, fit_parts(bundle, norm, others, target_per_hour, rule))
-        o = evaluate_flight(b, flight)
+        o = evaluate_flight(b, flight, networks=(fr.errors, fr.logp))  # type: ignore[arg-type]
         out.append(_held_out(b, fr, o))
         if progress is not None:
             progress(k + 1, len(flights))
@@ -218,13 +220,6 @@ def _gate_level(bundle: Bundle) -> float | None:
 def _gate_quantile(bundle: Bundle) -> float:
     gate = bundle.manifest["classifier"].get("gate") or {}
     return float((gate.get("choice") or {}).get("quantile", DEFAULT_QUANTILE))
-
-
-def _batched(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
-    """fn over (N ≥ 1, window, C) windows, BATCH at a time."""
-    return np.concatenate(
-        [fn(np.ascontiguousarray(x[i : i + BATCH])) for i in range(0, len(x), BATCH)]
-    )
 
 
 @dataclass

@@ -76,19 +76,23 @@ def classifier_evidence(bundle: Bundle, log_probs: np.ndarray) -> np.ndarray | N
     return fault_evidence_batch(log_probs, none)
 
 
-def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> FlightOutcome:
+def evaluate_flight(
+    bundle: Bundle,
+    flight: FlightData,
+    gate: bool = True,
+    networks: tuple[np.ndarray, np.ndarray] | None = None,
+) -> FlightOutcome:
     """Score every window of a flight and run the decision logic over them. With ``gate``, as
     ``fdid run`` does by default: alerts only while the recording says armed and airborne, the
-    decision starting afresh each time it takes off; normal flight-hours are airborne ones."""
+    decision starting afresh each time it takes off; normal flight-hours are airborne ones.
+    ``networks``: the detector's error vectors and the classifier's log-probabilities of every
+    window under the bundle's normalisation, when already computed (fdid calibrate)."""
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     xn = bundle.normaliser.apply(x)
-    scores = np.concatenate(
-        [bundle.scores(xn[i : i + 2048]) for i in range(0, len(xn), 2048)] or [np.zeros(0)]
-    )
-    logp = np.concatenate(
-        [bundle.log_probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
-        or [np.zeros((0, len(bundle.classes)), np.float32)]
-    )
+    if networks is None:
+        networks = network_outputs(bundle, xn)
+    errors, logp = networks
+    scores = bundle.scorer.score(errors) if len(errors) else np.zeros(0)
     detection = detection_score(bundle, scores, logp)
     calm = bundle.calm(xn)
     spans = flight.airborne_spans() if gate and flight.tlog is not None else None
@@ -175,6 +179,18 @@ def evaluate_flight(bundle: Bundle, flight: FlightData, gate: bool = True) -> Fl
             else:
                 out.window_pred_at[d] = None
     return out
+
+
+def network_outputs(bundle: Bundle, xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, window, C) normalised windows → the detector's (N, D) error vectors and the
+    classifier's (N, K) log-probabilities, 2048 windows at a time."""
+    d = len(bundle.scorer.mean_) if bundle.scorer.mean_ is not None else 0
+    errors = [bundle.errors(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
+    logp = [bundle.log_probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
+    return (
+        np.concatenate(errors) if errors else np.zeros((0, d), np.float32),
+        np.concatenate(logp) if logp else np.zeros((0, len(bundle.classes)), np.float32),
+    )
 
 
 def _airborne_s(flight: FlightData, spans: list[tuple[int, int | None]] | None) -> float:
