@@ -126,6 +126,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
                 raise BundleError(f"{d}: bundle file {name} is missing")
             if sha256_file(f) != digest:
                 raise BundleError(f"{f}: sha256 mismatch: the file is corrupt or was replaced")
+        _check_calibration(m, mpath)
         inp = m["input"]
         channels = channel_indices(inp["channels"])
         window, stride, rate = int(inp["window"]), int(inp["stride"]), float(inp["rate_hz"])
@@ -223,6 +224,20 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
     except ValueError as e:
         raise BundleError(f"{mpath}: decision settings: {e}") from None
     return bundle
+
+
+def _check_calibration(m: dict[str, Any], mpath: Path) -> None:
+    """A calibrated bundle (``fdid calibrate``) runs its base bundle's networks: refused when
+    they are not the files it was calibrated with (a base bundle changed under it)."""
+    cal = m.get("calibration")
+    if cal is None:
+        return
+    base = (cal.get("base") or {}).get("files")
+    if base != m["files"]:
+        raise BundleError(
+            f"{mpath}: calibrated on the base bundle {cal.get('base', {}).get('path')!r}, whose "
+            "networks were other files than these (a changed base): calibrate again"
+        )
 
 
 def session_options(threads: int, batch: int | None = None) -> Any:

@@ -219,3 +219,20 @@ def test_the_held_out_flights_choose_the_normalisation():
 
     assert best([cand("vehicle", 2, 0.5), cand("base", 0, 0.9)]).name == "base"
     assert best([cand("vehicle", 1, 0.7), cand("base", 1, 0.8)]).name == "vehicle"
+
+
+def test_a_calibrated_bundle_refuses_networks_not_its_bases(calibrated, tmp_path):
+    """The base changed under it: other ONNX files than those it was calibrated with."""
+    from fdid.bundle import load_bundle, sha256_file
+    from fdid.errors import BundleError
+
+    out, _ = calibrated
+    copy = tmp_path / "b"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("outputs"))
+    other = MODELS / "outputs" / "classifier.onnx"  # another base's classifier
+    shutil.copy(other, copy / "classifier.onnx")
+    m = json.loads((copy / "manifest.json").read_text())
+    m["files"]["classifier.onnx"] = sha256_file(other)  # consistent files, a changed base
+    (copy / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="changed base"):
+        load_bundle(copy)

@@ -138,7 +138,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
     fit done again without them. Returns its report section and those flights' reasons."""
     from fdid.calibration import fit as cf
     from fdid.calibration import report as rep
-    from fdid.calibration.write import write_bundle
+    from fdid.calibration.write import base_entry, write_bundle
 
     left: dict[str, str] = {}
     for _ in range(2):
@@ -189,7 +189,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         flights = [f for f in flights if f.name not in bad]
     fit = cf.fit_parts(bundle, norm, runs, target, rule)
     calibration = {
-        "base": report["base"] if label == "IMU-only" else {"path": str(bundle.path)},
+        "base": base_entry(bundle, str(bundle.path)),
         "flights": [
             {"name": f.name, "path": str(f.tlog), "normal_s": round(r.hours * 3600, 1)}
             for f, r in zip(flights, runs, strict=True)
