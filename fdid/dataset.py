@@ -16,10 +16,12 @@ whole-flight fault), and no fault class the models name either.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
 import os
+import re
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -182,6 +184,44 @@ class FlightData:
         if not xs:
             return np.zeros((0, window, len(channels)), np.float64), np.zeros(0, np.int64)
         return np.concatenate(xs), np.concatenate(ts)
+
+    def sliced(self, start: str | float | None, end: str | float | None) -> FlightData:
+        """The part of the flight from ``start`` to ``end``: seconds after its first sample, or
+        a share of its duration as ``"60%"``; None: from the start, to the end. Named
+        ``NAME@START:END``; airborne spans are clipped to it."""
+        if not len(self.time_usec):
+            return self
+        t0, dur = int(self.time_usec[0]), self.duration_s
+
+        def at(v: str | float | None, default: float) -> float:
+            if v is None or v == "":
+                return default
+            if isinstance(v, str) and v.endswith("%"):
+                return dur * float(v[:-1]) / 100.0
+            return float(v)
+
+        a, b = at(start, 0.0), at(end, dur)
+        if not 0 <= a < b:
+            raise DataError(f"{self.name}: the part {start}:{end} is empty ({dur:.1f} s flight)")
+        lo, hi = t0 + round(a * 1e6), t0 + round(b * 1e6)
+        keep = (self.time_usec >= lo) & (self.time_usec <= hi)
+        spans = None
+        if self.spans is not None:
+            spans = tuple(
+                (max(x, lo), None if y is None and end in (None, "") else min(y or hi, hi))
+                for x, y in self.spans
+                if x < hi and (y is None or y > lo)
+            )
+        label = lambda v: "" if v is None else str(v)  # noqa: E731
+        return dataclasses.replace(
+            self,
+            name=f"{self.name}@{label(start)}:{label(end)}",
+            time_usec=self.time_usec[keep],
+            values=self.values[keep],
+            segment=self.segment[keep],
+            outputs=None if self.outputs is None else self.outputs[keep],
+            spans=spans,
+        )
 
     def normal_runs(
         self, window: int, stride: int, channels: list[int]
@@ -383,6 +423,32 @@ def load_campaign(
             )
         )
     return flights
+
+
+SLICE = re.compile(r"^(?P<path>.+)@(?P<a>\d+(?:\.\d+)?%?)?:(?P<b>\d+(?:\.\d+)?%?)?$")
+
+
+def split_slice(spec: str) -> tuple[str, tuple[str | None, str | None] | None]:
+    """``PATH@START:END`` → (PATH, (START, END)); a plain path (or one that exists as
+    given) → (path, None). START and END: seconds from the recording's start, or ``60%``."""
+    m = SLICE.match(spec)
+    if Path(spec).exists() or m is None:
+        return spec, None
+    return m["path"], (m["a"], m["b"])
+
+
+def load_logs(
+    spec: str,
+    rate_hz: float,
+    source: str = "auto",
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[FlightData]:
+    """:func:`load_campaign` of a folder or a recording, or of part of each of its flights
+    (``PATH@START:END``, :meth:`FlightData.sliced`)."""
+    path, part = split_slice(spec)
+    flights = load_campaign(path, rate_hz, source, workers, progress)
+    return flights if part is None else [f.sliced(*part) for f in flights]
 
 
 def _read_label(path: Path | None) -> dict[str, Any]:

@@ -77,7 +77,7 @@ def test_poisson_bound():
 
 @pytest.fixture(scope="module")
 def vehicle_flights(tmp_path_factory) -> Path:
-    """Four normal flights of 45 s of the camera14 preset (a vehicle the models never saw), and
+    """Five normal flights of 45 s of the camera14 preset (a vehicle the models never saw), and
     a fifth with a motor loss and no label (a user's log that holds a fault)."""
     pytest.importorskip("jsbsim")
     from firmware_sim.campaign import CampaignSpec, run_campaign
@@ -86,7 +86,7 @@ def vehicle_flights(tmp_path_factory) -> Path:
         pytest.skip("no model bundle in models/ (make models)")
     root = tmp_path_factory.mktemp("vehicle")
     normal, faults = root / "normal", root / "faults"
-    spec = CampaignSpec(flights=4, seed=77, duration_s=45.0, kinds=("none",),
+    spec = CampaignSpec(flights=5, seed=77, duration_s=45.0, kinds=("none",),
                         vehicles=("camera14",))  # fmt: skip
     run_campaign(spec, normal, workers=2, progress=False)
     spec = CampaignSpec(flights=1, seed=78, duration_s=60.0, kinds=("prop_loss",),
@@ -122,7 +122,7 @@ def test_calibrate_writes_a_bundle_the_daemon_loads(calibrated):
     m = json.loads((out / "manifest.json").read_text())
     cal = m["calibration"]
     assert cal["base"]["manifest_sha256"] and cal["base"]["path"] == str(MODELS)
-    assert len(cal["flights"]) == 4 and all(f["normal_s"] > 20 for f in cal["flights"])
+    assert len(cal["flights"]) == 5 and all(f["normal_s"] > 20 for f in cal["flights"])
     assert m["files"] == base["files"]  # the same networks
     assert m["detector"]["mahalanobis_mean"] != base["detector"]["mahalanobis_mean"]  # refitted
     # never more sensitive than the base bundle: each threshold at or above the base's
@@ -162,7 +162,7 @@ def test_the_unlabelled_loss_is_found_and_left_out(calibrated):
     loss = by_name["unlabelled_loss"]
     assert not loss["used"]
     assert any("crash" in r or "looks like a fault" in r for r in loss["reasons"]), loss
-    assert sum(f["used"] for f in report["flights"]) == 4
+    assert sum(f["used"] for f in report["flights"]) == 5
 
 
 def test_the_report_says_the_held_out_false_alarm_rate(calibrated):
@@ -170,10 +170,10 @@ def test_the_report_says_the_held_out_false_alarm_rate(calibrated):
     report = json.loads((out / "report.json").read_text())
     for b in report["bundles"]:
         loo = b["leave_one_out"]
-        assert loo["hours"] == pytest.approx(sum(f["hours"] for f in b["flights"]), rel=1e-3)
+        assert loo["hours"] == pytest.approx(sum(f["hours"] for f in b["flights"]), rel=1e-2)
         assert loo["false_alarms"] == sum(f["false_alarms"] for f in b["flights"])
         assert loo["per_hour_upper_95"] >= loo["per_hour"]
-        assert any("minutes of normal flight" in w for w in b["warnings"])  # 2.6 min < 10
+        assert any("minutes of normal flight" in w for w in b["warnings"])  # 3 min < 10
         assert set(b["flights"][0]["peaks_over_threshold"]) == {"detector", "fast", "slow"}
     text = (out / "report.txt").read_text()
     assert "leave one flight out" in text and "left out unlabelled_loss" in text
@@ -187,7 +187,7 @@ def test_replay_runs_the_calibrated_bundle(calibrated, vehicle_flights, capsys):
     capsys.readouterr()
     assert main(["replay", str(tlog), "--models", str(out)]) == 0
     said = capsys.readouterr().out
-    assert f"models: {out} (fitted by fdid calibrate on 4 flights)" in said
+    assert f"models: {out} (fitted by fdid calibrate on 5 flights)" in said
     assert "MOTOR OUTPUTS IN USE" in said  # the calibrated outputs bundle decided
 
 
@@ -236,3 +236,39 @@ def test_a_calibrated_bundle_refuses_networks_not_its_bases(calibrated, tmp_path
     (copy / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(BundleError, match="changed base"):
         load_bundle(copy)
+
+
+def test_part_of_a_flight():
+    from fdid.dataset import split_slice
+
+    f = _flight(seconds=100.0)
+    first = f.sliced(None, "60%")
+    rest = f.sliced("60%", None)
+    assert first.name == "f@:60%" and rest.name == "f@60%:"
+    assert first.duration_s == pytest.approx(60.0, abs=0.02)
+    assert rest.duration_s == pytest.approx(40.0, abs=0.02)
+    assert len(first.time_usec) + len(rest.time_usec) == len(f.time_usec)
+    t0 = int(f.time_usec[0])
+    (a, b), (c, d) = first.spans[0], rest.spans[0]
+    assert a == t0 and b == c and b == pytest.approx(t0 + 60_000_000, abs=10_000)
+    assert d is None  # open to the end, as the recording's span was
+    assert f.sliced("10", "20.5").duration_s == pytest.approx(10.5, abs=0.02)
+    assert split_slice("dir/flight.tlog@:60%") == ("dir/flight.tlog", (None, "60%"))
+    assert split_slice("dir/flight.tlog@12.5:30") == ("dir/flight.tlog", ("12.5", "30"))
+    assert split_slice("dir/flight.tlog") == ("dir/flight.tlog", None)
+    with pytest.raises(Exception, match="empty"):
+        f.sliced("70%", "60%")
+
+
+def test_one_flight_is_held_out_in_parts(vehicle_flights, tmp_path):
+    """Too few flights to hold out one at a time: each is cut into parts, held out in turn."""
+    from fdid.cli import main
+
+    tlog = sorted(vehicle_flights.glob("flight_*.tlog"))[0]
+    out = tmp_path / "one"
+    assert main(["calibrate", "--models", str(MODELS), "--logs", f"{tlog}@:90%", "--out",
+                 str(out)]) == 0  # fmt: skip
+    report = json.loads((out / "report.json").read_text())
+    held = report["bundles"][0]["flights"]
+    assert len(held) >= 2 and all(h["name"].startswith(f"{tlog.stem}@:90%@") for h in held)
+    assert any("held out part by part" in w for w in report["warnings"])

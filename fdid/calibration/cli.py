@@ -25,6 +25,8 @@ from fdid.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
 RULES = ("stricter", "empirical")
+MIN_FOLDS = 5  # fewer flights than this are held out in parts
+PIECE_S = 15.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,7 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         required=True,
         metavar="PATH",
-        help="the vehicle's normal flights: .tlog, .bin, .ulg files or folders",
+        help="the vehicle's normal flights: .tlog, .bin, .ulg files or folders; PATH@START:END "
+        "takes part of each flight (seconds from its start, or 0:60%%)",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="where to write the bundle")
     p.add_argument(
@@ -141,6 +144,13 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
     from fdid.calibration.write import base_entry, write_bundle
 
     left: dict[str, str] = {}
+    given = len(flights)
+    flights, cut = _pieces(flights)
+    if cut > 1:
+        report["warnings"].append(
+            f"{label} bundle: {given} flight(s) are too few to hold "
+            f"out one at a time: each was cut into up to {cut} parts, held out part by part"
+        )
     for _ in range(2):
         if not flights:
             why = "; ".join(left.values()) or "none usable"
@@ -225,19 +235,33 @@ def _progress(label: str):
     return say
 
 
+def _pieces(flights: list) -> tuple[list, int]:
+    """Flights to hold out one at a time: fewer than MIN_FOLDS flights are cut into equal
+    parts of at least PIECE_S each (the part's first second is the windows' warm-up)."""
+    if len(flights) >= MIN_FOLDS or not flights:
+        return flights, 1
+    k = -(-MIN_FOLDS // len(flights))
+    out = []
+    for f in flights:
+        n = max(1, min(k, int(f.duration_s // PIECE_S)))
+        out += [f] if n == 1 else [f.sliced(f"{100 * i / n:g}%", f"{100 * (i + 1) / n:g}%")
+                                   for i in range(n)]  # fmt: skip
+    return out, k
+
+
 def _replaceable(out: Path) -> bool:
     """An empty folder, or one holding a bundle (an earlier calibration)."""
     return out.is_dir() and (not any(out.iterdir()) or (out / "manifest.json").is_file())
 
 
 def _load_logs(paths: list[str], rate_hz: float, source: str) -> list:
-    from fdid.dataset import load_campaign
+    from fdid.dataset import load_logs, split_slice
 
     flights = []
     for p in paths:
-        if not Path(p).exists():
+        if not Path(split_slice(p)[0]).exists():
             raise DataError(f"{p}: no such file or folder")
-        flights += load_campaign(p, rate_hz, source)
+        flights += load_logs(p, rate_hz, source)
     names = [f.name for f in flights]
     if len(set(names)) != len(names):  # two folders with a flight of one name: tell them apart
         for f in flights:

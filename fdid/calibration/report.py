@@ -141,14 +141,18 @@ def text(report: dict[str, Any]) -> str:
                 f"{loo['hours']:.2f} h → {loo['per_hour']:.2f} per flight-hour (95 % bound "
                 f"{bound:.2f}; target {loo['target_per_hour']:g})"
             )
-        lines.append("  per flight, held out: peak / threshold (detector, fast, slow), alarms")
+        lines.append(
+            "  per flight, held out: peak / threshold (detector, fast, slow), alarms "
+            "(over 1: the trigger fired; the decision may still have held it back)"
+        )
         for f in b["flights"]:
             p = f["peaks_over_threshold"]
             cells = "  ".join(
                 f"{p[k]:5.2f}" if k in p else "    -" for k in ("detector", "fast", "slow")
             )
             flag = "  ← above" if any(v > 1 for v in p.values()) else ""
-            lines.append(f"    {f['name'][:28]:28s} {cells}   {f['false_alarms']}{flag}")
+            name = f["name"] if len(f["name"]) <= 30 else "…" + f["name"][-29:]
+            lines.append(f"    {name:30s} {cells}   {f['false_alarms']}{flag}")
         for w in b["warnings"]:
             lines.append(f"  warning: {w}")
     for w in report.get("warnings", []):

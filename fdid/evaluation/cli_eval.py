@@ -32,7 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         required=True,
         metavar="DIR",
         help="test campaign folder, folder of logs (subfolders included) or one .tlog/.bin/.ulg; "
-        "repeat for several (e.g. faults and normal)",
+        "repeat for several (e.g. faults and normal); PATH@START:END: that part of each flight "
+        "(seconds from its start, or 60%%:)",
     )
     p.add_argument(
         "--models",
@@ -81,7 +82,7 @@ def _one(flight):
 def run(args: argparse.Namespace) -> int:
     from fdid.bundle import load_bundle
     from fdid.bundles import OUTPUT_MESSAGES, needs_outputs, outputs_bundle_dir
-    from fdid.dataset import load_campaign
+    from fdid.dataset import load_campaign, split_slice
     from fdid.evaluation import figures, metrics, report
 
     names = [n for n in args.baselines.split(",") if n]
@@ -94,8 +95,12 @@ def run(args: argparse.Namespace) -> int:
     outputs_dir = outputs_bundle_dir(args.models) if not needs_outputs(bundle) else None
     t0 = time.monotonic()
     src = bundle.manifest["input"].get("source", "auto")
-    folders = [f for d in args.data for f in data_folders(d)]
-    loaded = [f for d in folders for f in load_campaign(d, bundle.rate_hz, src, args.workers)]
+    loaded = []
+    for spec in args.data:  # PATH, or PATH@START:END: that part of each flight
+        path, part = split_slice(spec)
+        for d in data_folders(path):
+            camp = load_campaign(d, bundle.rate_hz, src, args.workers)
+            loaded += camp if part is None else [f.sliced(*part) for f in camp]
     test, skipped = split_too_slow(loaded, MIN_RATE_SHARE * bundle.rate_hz, src)
     if needs_outputs(bundle):  # an outputs bundle alone: only the flights that recorded them
         test, no_outputs = split_without_outputs(test)
