@@ -272,3 +272,82 @@ def test_one_flight_is_held_out_in_parts(vehicle_flights, tmp_path):
     held = report["bundles"][0]["flights"]
     assert len(held) >= 2 and all(h["name"].startswith(f"{tlog.stem}@:90%@") for h in held)
     assert any("held out part by part" in w for w in report["warnings"])
+
+
+# --- leave-one-flight-out on synthetic scores: fake networks, a known anomaly in one flight ---
+
+
+class _Net:
+    """An ONNX session look-alike: ``fn`` of the (B, window, C) windows."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def run(self, _names, feeds):
+        return [self.fn(feeds["x"]).astype(np.float32)]
+
+
+def _fake_bundle():
+    from fdid.bundle import Bundle
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.decision import DecisionConfig
+    from fdid.scoring import Mahalanobis
+    from fdid.windows import Normaliser
+
+    k = len(DEFAULT_CLASSES)
+    none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
+
+    def errors(x):  # how far the window's last 5 samples of channel 0 are from 0
+        return np.stack([np.abs(x[:, -5:, 0]).mean(axis=1), np.abs(x[:, :, 1]).mean(axis=1)], 1)
+
+    def log_probs(x):  # "no fault" unless channel 0 steps up in the last samples
+        step = x[:, -5:, 0].mean(axis=1)
+        lp = np.full((len(x), k), -12.0)
+        lp[:, none] = -np.logaddexp(0, step * 4 - 8)
+        lp[:, (none + 1) % k] = -np.logaddexp(0, 8 - step * 4)
+        return lp
+
+    return Bundle(
+        Path("fake"), {"classifier": {}, "files": {}}, RATE_HZ, 25, 2, list(range(6)),
+        Normaliser(np.zeros(6), np.ones(6)), Mahalanobis.from_params(np.zeros(2), np.eye(2)),
+        5.0, DecisionConfig(), DEFAULT_CLASSES, _Net(errors), _Net(log_probs), 4.0, 3.0,
+    )  # fmt: skip
+
+
+def _noisy_flight(name: str, seed: int, anomaly_at_s: float | None = None) -> FlightData:
+    rng = np.random.default_rng(seed)
+    f = _flight(seconds=60.0)
+    f.name = name
+    f.values[:, :6] = rng.normal(0.0, 1.0, (len(f.values), 6)).astype(np.float32)
+    if anomaly_at_s is not None:  # 3 s of a step no normal flight shows
+        i = int(anomaly_at_s * RATE_HZ)
+        f.values[i : i + 300, 0] += 6.0
+    return f
+
+
+def test_leave_one_out_finds_the_flight_with_the_anomaly():
+    from fdid.calibration import fit as cf
+
+    b = _fake_bundle()
+    flights = [_noisy_flight(f"n{k}", k) for k in range(5)]
+    flights.append(_noisy_flight("odd", 99, anomaly_at_s=30.0))
+    runs = cf.score_runs(b, b.normaliser, [cf.flight_runs(b, f) for f in flights])
+    held = cf.leave_one_out(b, flights, runs, b.normaliser, 0.05, "empirical")
+    by = {h.name: h for h in held}
+    assert by["odd"].fault_like and by["odd"].false_alarms >= 1
+    assert by["odd"].peaks["fast"] > 1.0  # over the threshold fitted on the other five
+    assert not any(by[f"n{k}"].fault_like for k in range(5))
+    # thresholds from the five normal flights alone: at or above the base's, and above every
+    # debounced peak they show (the empirical rule at 0.05 per hour allows none in 0.08 h)
+    fit = cf.fit_parts(b, b.normaliser, runs[:5], 0.05, "empirical")
+    assert fit.thresholds["fault_threshold"] >= b.fault_threshold
+    assert fit.thresholds["threshold"] >= b.threshold
+    from fdid.evaluation.flights import classifier_evidence
+    from fdid.scoring import debounced
+
+    d = b.decision
+    for r in runs[:5]:
+        for idx in r.runs:
+            ev = debounced(classifier_evidence(b, r.logp[idx]), d.fault_debounce_n,
+                           d.fault_debounce_m)  # fmt: skip
+            assert ev.max() <= fit.thresholds["fault_threshold"]
