@@ -244,7 +244,7 @@ def _pieces(flights: list) -> tuple[list, int]:
     out = []
     for f in flights:
         n = max(1, min(k, int(f.duration_s // PIECE_S)))
-        out += [f] if n == 1 else [f.sliced(f"{100 * i / n:g}%", f"{100 * (i + 1) / n:g}%")
+        out += [f] if n == 1 else [f.sliced(f"{100 * i / n:.0f}%", f"{100 * (i + 1) / n:.0f}%")
                                    for i in range(n)]  # fmt: skip
     return out, k
 

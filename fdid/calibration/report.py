@@ -170,7 +170,10 @@ def figure(report: dict[str, Any], path: Path) -> bool:
     except ImportError:
         return False
     bundles = report["bundles"]
-    fig, axes = plt.subplots(len(bundles), 1, figsize=(8, 2.6 * len(bundles)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(bundles), 1, figsize=(8, 2.8 * len(bundles)), squeeze=False,
+        gridspec_kw={"hspace": 1.0},
+    )  # fmt: skip
     for ax, b in zip(axes[:, 0], bundles, strict=True):
         names = [f["name"] for f in b["flights"]]
         for j, (k, colour) in enumerate((("detector", "C0"), ("fast", "C3"), ("slow", "C1"))):
@@ -183,8 +186,7 @@ def figure(report: dict[str, Any], path: Path) -> bool:
         ax.set_ylabel("peak / threshold")
         ax.set_title(f"{b['bundle']} bundle: each flight held out", fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return True
 
