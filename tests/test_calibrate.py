@@ -351,3 +351,21 @@ def test_leave_one_out_finds_the_flight_with_the_anomaly():
             ev = debounced(classifier_evidence(b, r.logp[idx]), d.fault_debounce_n,
                            d.fault_debounce_m)  # fmt: skip
             assert ev.max() <= fit.thresholds["fault_threshold"]
+
+
+def test_real_logs_that_cannot_be_fitted_on_are_one_error_naming_each(shared_real_dir, tmp_path,
+                                                                      capsys):  # fmt: skip
+    """A .bin whose IMU is logged at 25 Hz and a .ulg on the ground: said, flight by flight."""
+    from fdid.cli import main
+
+    if not (MODELS / "manifest.json").is_file():
+        pytest.skip("no model bundle in models/ (make models)")
+    logs = [shared_real_dir / "ardupilot-bin" / "arducopter-4.1.3-quadx-hover-good-prop.bin",
+            shared_real_dir / "px4-sample.ulg"]  # fmt: skip
+    argv = ["calibrate", "--models", str(MODELS), "--logs", *map(str, logs), "--out",
+            str(tmp_path / "o")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "arducopter-4.1.3-quadx-hover-good-prop: too slow" in err
+    assert "px4-sample: not airborne" in err
+    assert "Traceback" not in err

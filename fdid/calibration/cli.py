@@ -93,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
     source = args.source or models.imu.manifest["input"].get("source", "auto")
     flights = _load_logs(args.logs, models.imu.rate_hz, source)
     checks = [check_flight(f, models.imu.rate_hz, False) for f in flights]
+    if not any(c.used for c in checks):
+        why = "; ".join(f"{c.name}: {', '.join(c.reasons)}" for c in checks)
+        raise DataError(f"none of the {len(checks)} flight(s) can be fitted on ({why})")
     report: dict[str, Any] = {
         "out": str(out),
         "base": base_entry(models.imu, str(base_dir)),
