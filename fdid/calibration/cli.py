@@ -120,8 +120,11 @@ def run(args: argparse.Namespace) -> int:
                 continue
         section, fit_checks = _calibrate(bundle, label, use, dest, target, rule, report)
         for name, why in fit_checks.items():
-            c = next(c for c in checks if c.name == name)
-            c.reasons.append(why)
+            c = next((c for c in checks if c.name == name), None)
+            if c is not None:
+                c.reasons.append(why)
+            else:  # a part of a flight held out part by part
+                report["warnings"].append(f"{label} bundle: part {name} left out: it {why}")
         report["bundles"].append(section)
     if not report["bundles"]:
         raise DataError("no bundle could be calibrated")
