@@ -3,7 +3,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
-.PHONY: setup bytecode test test-fast lint format demo demo-ardupilot bench chaos models evaluate clean
+.PHONY: setup bytecode test test-fast lint format demo demo-ardupilot bench chaos models evaluate \
+	models-family evaluate-family clean
 
 setup: $(STAMP)
 
@@ -86,6 +87,28 @@ evaluate: setup
 		--out $(CAMPAIGNS)/test-normal
 	$(BIN)/fdid eval --data $(CAMPAIGNS)/test --data $(CAMPAIGNS)/test-normal --models models \
 		--report data/reports/default --baselines svm,minirocket --train-data $(CAMPAIGNS)/train
+
+# Issue 17's travelling-bundle experiment (docs/calibrate.md): a family of 40 quads drawn for the
+# seed (firmware-sim --vehicles family:40), trained with the default recipe (IMU only) into
+# data/models-family, measured on 10 other family draws and on the presets; not shipped
+FAMILY := $(CAMPAIGNS)/fam
+models-family: setup
+	$(BIN)/firmware-sim campaign --flights 680 --seed 6000 --duration 30 --vehicles family:40 \
+		--out $(FAMILY)-train
+	$(BIN)/firmware-sim campaign --flights 150 --seed 6001 --duration 120 --kinds none \
+		--vehicles family:40 --out $(FAMILY)-val-normal
+	$(BIN)/fdid train --data $(FAMILY)-train --val-data $(FAMILY)-val-normal \
+		--out data/checkpoints/family
+	$(BIN)/fdid export --checkpoint data/checkpoints/family --out data/models-family
+	$(BIN)/fdid gate --models data/models-family --data $(FAMILY)-train --data $(FAMILY)-val-normal
+
+evaluate-family: setup
+	$(BIN)/firmware-sim campaign --flights 60 --seed 7000 --duration 30 --vehicles family:10 \
+		--out $(FAMILY)-test
+	$(BIN)/firmware-sim campaign --flights 30 --seed 7001 --duration 120 --kinds none \
+		--vehicles family:10 --out $(FAMILY)-test-normal
+	$(BIN)/fdid eval --data $(FAMILY)-test --data $(FAMILY)-test-normal --models data/models-family \
+		--report data/reports/family
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache
