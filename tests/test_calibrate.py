@@ -369,3 +369,24 @@ def test_real_logs_that_cannot_be_fitted_on_are_one_error_naming_each(shared_rea
     assert "arducopter-4.1.3-quadx-hover-good-prop: too slow" in err
     assert "px4-sample: not airborne" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("suffix", [".ulg", ".bin"])
+def test_calibrate_from_px4_and_ardupilot_logs(vehicle_flights, tmp_path, suffix):
+    """The same flights as PX4 .ulg and ArduPilot .bin logs (written from the tlogs): read by the
+    daemon's own log readers, fitted on like the tlogs."""
+    from fdid.cli import main
+    from fdid.recording import open_recording
+    from fdid.recording.writers import recording_to_bin, recording_to_ulg
+
+    write = recording_to_ulg if suffix == ".ulg" else recording_to_bin
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for tlog in sorted(vehicle_flights.glob("flight_*.tlog")):
+        (logs / (tlog.stem + suffix)).write_bytes(write(open_recording(tlog)))
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--models", str(MODELS), "--logs", str(logs), "--out",
+                 str(out)]) == 0  # fmt: skip
+    report = json.loads((out / "report.json").read_text())
+    assert sum(f["used"] for f in report["flights"]) == 5
+    assert [b["bundle"] for b in report["bundles"]] == ["IMU-only", "motor-outputs"]
