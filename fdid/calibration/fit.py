@@ -32,6 +32,7 @@ from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.windows import Normaliser
 
 log = logging.getLogger(__name__)
+BATCH = 256  # windows per network call: ONNX Runtime's arena grows with it
 GATE_EVERY = 4  # every 4th normal window is enough for the gate's percentiles
 FAULT_LIKE_S = 1.0  # a held-out flight above a threshold this long looks like a fault
 
@@ -85,7 +86,7 @@ def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> l
     out = []
     for f in flights:
         xn = norm.apply(f.x)
-        errors, logp = network_outputs(bundle, xn)
+        errors, logp = network_outputs(bundle, xn, BATCH)
         normal = np.concatenate(f.runs) if f.runs else np.zeros(0, np.int64)
         gate = gate_features(xn[normal[::GATE_EVERY]]) if len(normal) else None
         out.append(dataclasses.replace(f, errors=errors, logp=logp, gate=gate))

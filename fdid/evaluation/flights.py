@@ -181,12 +181,15 @@ def evaluate_flight(
     return out
 
 
-def network_outputs(bundle: Bundle, xn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def network_outputs(
+    bundle: Bundle, xn: np.ndarray, batch: int = 2048
+) -> tuple[np.ndarray, np.ndarray]:
     """(N, window, C) normalised windows → the detector's (N, D) error vectors and the
-    classifier's (N, K) log-probabilities, 2048 windows at a time."""
+    classifier's (N, K) log-probabilities, ``batch`` windows at a time (ONNX Runtime's memory
+    arena grows with the batch: 256 halves fdid calibrate's peak RSS, at the same speed)."""
     d = len(bundle.scorer.mean_) if bundle.scorer.mean_ is not None else 0
-    errors = [bundle.errors(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
-    logp = [bundle.log_probabilities(xn[i : i + 2048]) for i in range(0, len(xn), 2048)]
+    errors = [bundle.errors(xn[i : i + batch]) for i in range(0, len(xn), batch)]
+    logp = [bundle.log_probabilities(xn[i : i + batch]) for i in range(0, len(xn), batch)]
     return (
         np.concatenate(errors) if errors else np.zeros((0, d), np.float32),
         np.concatenate(logp) if logp else np.zeros((0, len(bundle.classes)), np.float32),
