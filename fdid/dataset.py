@@ -205,17 +205,17 @@ class FlightData:
             raise DataError(f"{self.name}: the part {start}:{end} is empty ({dur:.1f} s flight)")
         lo, hi = t0 + round(a * 1e6), t0 + round(b * 1e6)
         keep = (self.time_usec >= lo) & (self.time_usec <= hi)
+        open_end = end is None or end == ""  # to the recording's end: open spans stay open
         spans = None
         if self.spans is not None:
             spans = tuple(
-                (max(x, lo), None if y is None and end in (None, "") else min(y or hi, hi))
+                (max(x, lo), None if y is None and open_end else min(hi if y is None else y, hi))
                 for x, y in self.spans
                 if x < hi and (y is None or y > lo)
             )
-        label = lambda v: "" if v is None else str(v)  # noqa: E731
         return dataclasses.replace(
             self,
-            name=f"{self.name}@{label(start)}:{label(end)}",
+            name=f"{self.name}@{'' if start is None else start}:{'' if end is None else end}",
             time_usec=self.time_usec[keep],
             values=self.values[keep],
             segment=self.segment[keep],

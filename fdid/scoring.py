@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import linalg
+
+if TYPE_CHECKING:
+    from fdid.decision import DecisionConfig
 
 
 class Mahalanobis:
@@ -155,7 +158,7 @@ def choose_trigger_thresholds(
     detector_scores: list[np.ndarray],
     evidence: list[np.ndarray] | None,
     hours: float,
-    decision: DecisionLike,
+    decision: DecisionConfig,
     rule: str | None = None,
     floors: dict[str, float] | None = None,
 ) -> dict[str, object]:
@@ -197,17 +200,3 @@ def choose_trigger_thresholds(
                 [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in evidence],
             )
     return out
-
-
-class DecisionLike(Protocol):
-    """What :func:`choose_trigger_thresholds` reads of a decision configuration."""
-
-    target_false_alarms_per_hour: float
-    threshold_rule: str
-    classifier_trigger: bool
-    fault_debounce_n: int
-    fault_debounce_m: int
-    slow_debounce_n: int
-    slow_debounce_m: int
-    debounce_n: int
-    debounce_m: int

@@ -332,7 +332,7 @@ def test_leave_one_out_finds_the_flight_with_the_anomaly():
     flights = [_noisy_flight(f"n{k}", k) for k in range(5)]
     flights.append(_noisy_flight("odd", 99, anomaly_at_s=30.0))
     runs = cf.score_runs(b, b.normaliser, [cf.flight_runs(b, f) for f in flights])
-    held = cf.leave_one_out(b, flights, runs, b.normaliser, 0.05, "empirical")
+    held = cf.leave_one_out(b, runs, b.normaliser, 0.05, "empirical")
     by = {h.name: h for h in held}
     assert by["odd"].fault_like and by["odd"].false_alarms >= 1
     assert by["odd"].peaks["fast"] > 1.0  # over the threshold fitted on the other five

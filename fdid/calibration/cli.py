@@ -161,9 +161,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         if not flights:
             why = "; ".join(left.values()) or "none usable"
             raise DataError(f"{label} bundle: no flight left to fit on ({why})")
-        runs = [cf.flight_runs(bundle, f) for f in flights]
-        keep = [k for k, r in enumerate(runs) if r.runs]
-        flights, runs = [flights[k] for k in keep], [runs[k] for k in keep]
+        runs = [r for r in (cf.flight_runs(bundle, f) for f in flights) if r.runs]
         log.info(
             "%s bundle: %d flights, %.1f min of normal airborne flight",
             label,
@@ -175,7 +173,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        cands = cf.candidates(bundle, flights, runs, target, rule, _progress(label))
+        cands = cf.candidates(bundle, runs, target, rule, _progress(label))
         chosen = cf.best(cands)
         norm, runs, held = chosen.norm, chosen.runs, chosen.held
         log.info(
@@ -202,13 +200,13 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         if not bad:
             break
         left.update(bad)
-        flights = [f for f in flights if f.name not in bad]
+        flights = [r.flight for r in runs if r.name not in bad]
     fit = cf.fit_parts(bundle, norm, runs, target, rule)
     calibration = {
         "base": base_entry(bundle, str(bundle.path)),
         "flights": [
-            {"name": f.name, "path": str(f.tlog), "normal_s": round(r.hours * 3600, 1)}
-            for f, r in zip(flights, runs, strict=True)
+            {"name": r.name, "path": str(r.flight.tlog), "normal_s": round(r.hours * 3600, 1)}
+            for r in runs
         ],
         "left_out": left,
         "normalisation": chosen.name,
@@ -218,13 +216,12 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         "command": report["command"],
     }
     write_bundle(bundle, fit, dest, calibration)
-    base_std = [float(v) for v in bundle.normaliser.std[3:6]]
     thr = {
         "detector": bundle.threshold,
         "fast": bundle.fault_threshold,
         "slow": bundle.slow_threshold,
     }
-    section = rep.bundle_section(label, dest, fit, thr, held, target, base_std)
+    section = rep.bundle_section(label, dest, fit, thr, held, target, bundle)
     section["left_out"] = left
     section["normalisation"] = {"chosen": chosen.name, **calibration["normalisation_candidates"]}
     return section, left

@@ -7,7 +7,7 @@ Mahalanobis model of the autoencoder's errors, the three triggers' thresholds (c
 chooses them, never below the base bundle's) and the model gate's scales (the base's level times
 each gate feature's percentile over the vehicle's normal windows).
 
-Shapes: a *run* is (N, window, C) raw windows of one airborne span; scores are per run.
+Shapes: a flight's windows are (N, window, C); a *run* indexes those of one airborne span.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from fdid.evaluation.flights import (
     network_outputs,
 )
 from fdid.gate import DEFAULT_QUANTILE, calm, gate_features
-from fdid.scoring import Mahalanobis, choose_trigger_thresholds
+from fdid.scoring import Mahalanobis, choose_trigger_thresholds, debounced
 from fdid.windows import Normaliser
 
 log = logging.getLogger(__name__)
@@ -42,7 +42,6 @@ class FlightRuns:
     """One flight's windows, which of them are normal airborne flight, and once scored under a
     normalisation the networks' outputs on every one of them."""
 
-    name: str
     flight: FlightData
     x: np.ndarray  # (N, window, C) raw windows of the whole flight
     runs: list[np.ndarray]  # index arrays into x: the normal airborne windows of each span
@@ -50,6 +49,10 @@ class FlightRuns:
     errors: np.ndarray | None = None  # (N, D) the detector's error vectors
     logp: np.ndarray | None = None  # (N, K) the classifier's log-probabilities
     gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th normal window
+
+    @property
+    def name(self) -> str:
+        return self.flight.name
 
     @property
     def windows(self) -> int:
@@ -72,7 +75,7 @@ class Fit:
 def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     runs, seconds = flight.normal_run_index(t, bundle.window)
-    return FlightRuns(flight.name, flight, x, runs, seconds / 3600.0)
+    return FlightRuns(flight, x, runs, seconds / 3600.0)
 
 
 def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
@@ -160,7 +163,6 @@ class HeldOut:
 
 def leave_one_out(
     bundle: Bundle,
-    flights: list[FlightData],
     runs: list[FlightRuns],
     norm: Normaliser,
     target_per_hour: float,
@@ -171,19 +173,17 @@ def leave_one_out(
     Mahalanobis model, thresholds and gate were fitted on the other flights (the normalisation,
     a mean and spread over every flight, is shared: one flight moves it little)."""
     out = []
-    for k, (flight, fr) in enumerate(zip(flights, runs, strict=True)):
+    for k, fr in enumerate(runs):
         others = [r for j, r in enumerate(runs) if j != k]
         b = calibrated(bundle, fit_parts(bundle, norm, others, target_per_hour, rule))
-        o = evaluate_flight(b, flight, networks=(fr.errors, fr.logp))  # type: ignore[arg-type]
+        o = evaluate_flight(b, fr.flight, networks=(fr.errors, fr.logp))  # type: ignore[arg-type]
         out.append(_held_out(b, fr, o))
         if progress is not None:
-            progress(k + 1, len(flights))
+            progress(k + 1, len(runs))
     return out
 
 
 def _held_out(b: Bundle, fr: FlightRuns, o: FlightOutcome) -> HeldOut:
-    from fdid.scoring import debounced
-
     d = b.decision
     normal = o.roc_label == 0
     every = np.zeros(len(o.scores), bool)
@@ -247,7 +247,6 @@ class Candidate:
 
 def candidates(
     bundle: Bundle,
-    flights: list[FlightData],
     runs: list[FlightRuns],
     target_per_hour: float,
     rule: str,
@@ -261,7 +260,7 @@ def candidates(
     out = []
     for name, norm in (("vehicle", fit_normaliser(runs)), ("base", bundle.normaliser)):
         scored = score_runs(bundle, norm, runs)
-        held = leave_one_out(bundle, flights, scored, norm, target_per_hour, rule, progress)
+        held = leave_one_out(bundle, scored, norm, target_per_hour, rule, progress)
         out.append(Candidate(name, norm, scored, held))
     return out
 

@@ -6,8 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from fdid.bundle import Bundle
 from fdid.calibration.checks import FlightCheck
 from fdid.calibration.fit import Fit, HeldOut
+from fdid.windows import CHANNEL_GROUPS
 
 MIN_MINUTES = 10.0  # less normal flight than this gives thresholds nobody should trust
 GOOD_MINUTES = 20.0
@@ -22,9 +26,9 @@ def bundle_section(
     base_thresholds: dict[str, float | None],
     held: list[HeldOut],
     target: float,
-    base_gyro_std: list[float],
+    base: Bundle,
 ) -> dict[str, Any]:
-    """The report.json entry of one calibrated bundle."""
+    """The report.json entry of one calibrated bundle (``base``: the bundle it was fitted from)."""
     hours = sum(h.hours for h in held)
     alarms = sum(h.false_alarms for h in held)
     t = fit.thresholds
@@ -35,12 +39,8 @@ def bundle_section(
             f"only {minutes:.1f} minutes of normal flight: at least {MIN_MINUTES:.0f} (better "
             f"{GOOD_MINUTES:.0f}) are needed for thresholds to trust"
         )
-    gyro = [float(v) for v in fit.normaliser.std[3:6]] if len(fit.normaliser.std) >= 6 else []
-    if (
-        gyro
-        and base_gyro_std
-        and max(g / b for g, b in zip(gyro, base_gyro_std, strict=False)) < LOW_SPREAD
-    ):
+    gyro = [k for k, c in enumerate(base.channels) if c in CHANNEL_GROUPS["gyro"]]
+    if gyro and np.max(fit.normaliser.std[gyro] / base.normaliser.std[gyro]) < LOW_SPREAD:
         warnings.append(
             "the flights hold little manoeuvring (rotation rates under "
             f"{LOW_SPREAD:.0%} of the base bundle's training flights'): calibrate on flights "
@@ -54,21 +54,22 @@ def bundle_section(
             f"against a target of {target:g}: fly more normal flights like the ones that alarmed "
             "and calibrate again"
         )
+    thresholds = {}
+    for name, key in TRIGGERS:
+        choice: Any = t.get(f"{key}_choice")
+        if t.get(key) is not None and choice is not None:
+            thresholds[name] = {
+                "value": t[key],
+                "base": base_thresholds.get(name),
+                "empirical": choice["empirical"],
+                "tail": choice["extrapolated"],
+            }
     return {
         "bundle": label,
         "out": str(out),
         "normal_minutes": round(minutes, 2),
         "windows": fit.windows,
-        "thresholds": {
-            name: {
-                "value": t[key],
-                "base": base_thresholds.get(name),
-                "empirical": t[f"{key}_choice"]["empirical"],  # type: ignore[index]
-                "tail": t[f"{key}_choice"]["extrapolated"],
-            }  # type: ignore[index]
-            for name, key in TRIGGERS
-            if t.get(key) is not None
-        },
+        "thresholds": thresholds,
         "gate_calm_share": fit.gate_calm_share,
         "leave_one_out": {
             "false_alarms": alarms,
