@@ -91,31 +91,34 @@ def replay(
     ``stub_models``: the ONNX sessions' outputs recorded in a first pass and played back, so
     that what is left is the daemon's own cost; ``stride``: what if the bundle's stride were
     this (the decisions are not the bundle's then, the cost is)."""
-    from fdid.bundle import load_bundle
+    from fdid.bundles import load_models
 
-    bundle = load_bundle(models, threads=1, batch=1)
+    loaded = load_models(models, threads=1, batch=1)  # both paths where there are two
+    bundles = [b for b in (loaded.imu, loaded.outputs) if b is not None]
     if stride is not None:
-        bundle.stride = stride
+        for b in bundles:
+            b.stride = stride
     if stub_models:
-        bundle.detector = _Recorded(bundle.detector)
-        bundle.classifier = _Recorded(bundle.classifier)
-        _replay(bundle, tlog, False, work)
-        bundle.detector.playing = bundle.classifier.playing = 0
-        out = _replay(bundle, tlog, paced, work)
+        for b in bundles:
+            b.detector = _Recorded(b.detector)
+            b.classifier = _Recorded(b.classifier)
+        _replay(loaded, tlog, False, work)
+        for b in bundles:
+            b.detector.playing = b.classifier.playing = 0
+        out = _replay(loaded, tlog, paced, work)
         out["mode"] += ", models' outputs played back"
         return out
-    out = _replay(bundle, tlog, paced, work)
+    out = _replay(loaded, tlog, paced, work)
     if stride is not None:
         out["mode"] += f", what if the stride were {stride}"
     return out
 
 
-def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
+def _replay(models: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
     from fdid.daemon import config as config_mod
     from fdid.daemon.alertlog import AlertLog
     from fdid.daemon.link import Link
     from fdid.daemon.service import Service
-    from fdid.pipeline import Pipeline
     from fdid.tlog import scan_frames
 
     root = logging.getLogger()
@@ -127,7 +130,7 @@ def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
     sink.setblocking(False)
     link = Link(f"udpout:127.0.0.1:{sink.getsockname()[1]}")
     link.poll(0.0)
-    pipe = Pipeline(bundle)
+    pipe = models.pipeline()  # as fdid run builds it
     alert_log = AlertLog(work / "replay-alerts.jsonl")
     svc = Service(config_mod.load(None), pipe, None, [link], alert_log)
     data = tlog.read_bytes()
@@ -176,8 +179,8 @@ def _replay(bundle: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
         "daemon_code_pct_of_vehicle_time": round(100 * busy / vehicle_s, 2),
         "frames": svc.scanner.stats.frames,
         "imu_samples": svc.counts["imu"],
-        "windows": pipe.stats["windows"],
-        "classified": pipe.stats["classified"],
+        "paths": getattr(pipe, "path", "imu"),  # the path deciding at the end
+        **{k: v for k, v in pipe.stats.items() if k.endswith(("windows", "classified", "calm"))},
         "events": len(svc.events),
     }
 
@@ -189,6 +192,7 @@ def live(
     py_spy: Path | None,
     record: Path | None,
     config: Path | None = None,
+    mission: str = "hover",
 ) -> dict[str, Any]:
     """make bench's CPU run with context switches, the user/system split and optional py-spy."""
     import shutil
@@ -222,7 +226,8 @@ def live(
 
     out = cpu_run(models, Path(tempfile.mkdtemp(prefix="fdid-cpu-")), hz, 3.0, window_s,
                   probe=probe, record=record,
-                  daemon_args=["--config", str(config)] if config else None)  # fmt: skip
+                  daemon_args=["--config", str(config)] if config else None,
+                  mission=mission)  # fmt: skip
     spy = extra.pop("spy", None)
     if spy is not None:
         spy.wait(30)
@@ -242,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--py-spy", type=Path, metavar="FILE", help="live: raw py-spy profile here")
     p.add_argument("--record", type=Path, metavar="TLOG", help="live: keep the flight's tlog")
     p.add_argument("--config", type=Path, metavar="FILE", help="live: fdid run --config FILE")
+    p.add_argument("--mission", default="hover", choices=("hover", "aggressive"),
+                   help="live: the fault-free flight's mission (default hover)")  # fmt: skip
     p.add_argument("--paced", action="store_true", help="replay: at the tlog's own pace")
     p.add_argument("--stub-models", action="store_true",
                    help="replay: the models' outputs recorded first, then played back")  # fmt: skip
@@ -253,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     models = (args.models or default_models()).resolve()
     load = Path("/proc/loadavg").read_text().split()[:3]
     if args.mode == "live":
-        out = live(models, args.hz, args.window, args.py_spy, args.record, args.config)
+        out = live(models, args.hz, args.window, args.py_spy, args.record, args.config,
+                   args.mission)
     else:
         if args.tlog is None:
             p.error("replay needs a TLOG")
