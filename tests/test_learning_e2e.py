@@ -373,3 +373,50 @@ def test_emphasise_early_repeats_only_early_fault_windows() -> None:
     assert out.x[6:].ravel().tolist() == [1, 2, 1, 2]  # windows 1 and 2, twice more
     assert out.y[6:].tolist() == [3, 3, 3, 3] and out.delay_s[6:].tolist() == [0.02, 0.15] * 2
     assert emphasise_early(cs, 0.15, 0) is cs and emphasise_early(cs, 0.01, 2) is cs
+
+
+def test_thresholds_only_keeps_the_networks_and_moves_only_the_thresholds(
+    tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path
+) -> None:
+    """A new trigger debounce needs no retraining: the same networks and namer, the
+    thresholds chosen again for it; a recipe that changes the networks is refused."""
+    import torch
+
+    recipe = tiny_checkpoint.parent / "recipe.yaml"
+    longer = tmp_path / "longer.yaml"  # the slow trigger debounced 3 of 3 instead of 6 of 8
+    longer.write_text(
+        recipe.read_text().replace(
+            "decision: {detector_every: 2}",
+            "decision: {detector_every: 2, slow_debounce_n: 3, slow_debounce_m: 3}",
+        )
+    )
+    out = tmp_path / "rethreshold"
+    base = ["train", "--data", str(tiny_campaign), "--workers", "1"]
+    rc = main([*base, "--out", str(out), "--config", str(longer),
+               "--thresholds-only", str(tiny_checkpoint)])  # fmt: skip
+    assert rc == 0
+    a = json.loads((tiny_checkpoint / "state.json").read_text())
+    b = json.loads((out / "state.json").read_text())
+    for key in ("normalisation", "mahalanobis_mean", "history", "flights", "threshold"):
+        assert a[key] == b[key]
+    for name in ("dclnn.pt", "autoenc.pt", "namer.pt"):
+        wa = torch.load(tiny_checkpoint / name, weights_only=True)
+        wb = torch.load(out / name, weights_only=True)
+        assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    # 3 of 3 windows above it is a weaker demand than 6 of 8: its threshold is at least as high
+    assert b["slow_threshold"] >= a["slow_threshold"]
+    assert b["fault_threshold"] == a["fault_threshold"]
+    assert json.loads((out / "config.json").read_text())["decision"]["slow_debounce_m"] == 3
+    assert b["thresholds_only"]["from"] == str(tiny_checkpoint)
+    assert b["meta"]["data"] == a["meta"]["data"]
+    # the networks' settings may not change, nor the campaigns
+    wider = tmp_path / "wider.yaml"
+    wider.write_text(longer.read_text().replace("lstm_units: 16", "lstm_units: 24"))
+    again = ["--out", str(tmp_path / "x"), "--thresholds-only", str(tiny_checkpoint)]
+    assert main([*base, "--config", str(wider), *again]) == 2
+    other = tmp_path / "other"
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    run_campaign(CampaignSpec(flights=2, seed=4344, duration_s=10.0, kinds=("none",)), other,
+                 workers=1, progress=False)  # fmt: skip
+    assert main([*base, "--config", str(longer), "--val-data", str(other), *again]) == 2

@@ -47,6 +47,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "for its validation); the detector, the classifier and the thresholds do not change",
     )
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
+    p.add_argument(
+        "--thresholds-only",
+        metavar="CKPT",
+        help="train nothing: take the networks, normalisation and namer of checkpoint CKPT and "
+        "choose only the thresholds again, for this recipe's decision settings (its trigger "
+        "debounce), on the same campaigns CKPT was trained on",
+    )
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
 
@@ -54,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from fdid.dataset import load_campaign
     from fdid.learn.allocator import keep_freed_memory
     from fdid.learn.config import load_config
-    from fdid.learn.train import save_checkpoint, train
+    from fdid.learn.train import rethreshold, save_checkpoint, train
 
     cfg = load_config(args.config)
     t0 = time.monotonic()
@@ -69,18 +76,23 @@ def run(args: argparse.Namespace) -> int:
         ]
 
     flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
-    namer_only = load(args.namer_data)
+    namer_only = [] if args.thresholds_only else load(args.namer_data)  # its namer is kept
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
         len(flights),
         len(args.data),
         time.monotonic() - t0,
     )
-    result = train(flights, cfg, val_only, thr_only, namer_only)
+    if args.thresholds_only:
+        result = rethreshold(Path(args.thresholds_only), flights, cfg, val_only, thr_only)
+    else:
+        result = train(flights, cfg, val_only, thr_only, namer_only)
     out = Path(args.out)
+    data = {f.campaign for f in flights + val_only + thr_only + namer_only}
+    data |= set(result.state.get("thresholds_only", {}).get("trained_by", {}).get("data", []))
     meta = {
         "command": args.command_line,
-        "data": sorted({f.campaign for f in flights + val_only + thr_only + namer_only}),
+        "data": sorted(data),  # every campaign the bundle learnt from (a kept namer's too)
         "train_seconds": round(time.monotonic() - t0, 1),
     }
     save_checkpoint(result, cfg, out, meta)

@@ -402,3 +402,50 @@ def save_checkpoint(result: TrainResult, cfg: TrainConfig, out: Path, meta: dict
     if result.namer is not None:
         torch.save(result.namer.state_dict(), out / "namer.pt")
     np.save(out / "parity_windows.npy", result.parity_windows)
+
+
+def rethreshold(
+    ckpt: Path,
+    flights: list[FlightData],
+    cfg: TrainConfig,
+    val_only: list[FlightData] | None = None,
+    threshold_only: list[FlightData] | None = None,
+) -> TrainResult:
+    """A checkpoint's networks, normalisation, Mahalanobis model and namer as they are, with
+    the thresholds chosen again for ``cfg``'s decision settings, on the validation and threshold
+    flights the checkpoint's training used (a change of trigger debounce needs no retraining:
+    the networks do not depend on it). The data, network and seed settings must be the
+    checkpoint's, and ``flights`` must split into its validation flights."""
+    from fdid.errors import ConfigError, DataError
+    from fdid.learn.export import load_checkpoint, load_namer
+
+    old, state, ae, net, parity = load_checkpoint(ckpt)
+    differ = [k for k in ("seed", "data", "autoenc", "dclnn") if getattr(old, k) != getattr(cfg, k)]
+    if differ:
+        raise ConfigError(
+            f"{ckpt}: trained with other {', '.join(differ)} settings than this recipe's; only "
+            "the decision settings may change when the thresholds alone are chosen again"
+        )
+    seed_everything(cfg.seed, cfg.threads)
+    _, val_f = split_flights(flights, cfg.data.val_fraction, cfg.seed)
+    val_f = val_f + list(val_only or [])
+    names = sorted(f"{f.campaign}/{f.name}" for f in val_f)
+    thr_names = sorted(f"{f.campaign}/{f.name}" for f in threshold_only or [])
+    was = state.get("flights", {})
+    if names != was.get("validation") or thr_names != was.get("threshold"):
+        raise DataError(
+            f"{ckpt}: these campaigns are not the ones it was trained on (its validation and "
+            "threshold flights differ); give the same --data, --val-data and --threshold-data"
+        )
+    norm = Normaliser.from_dict(state["normalisation"])
+    maha = Mahalanobis.from_params(
+        np.asarray(state["mahalanobis_mean"]), np.asarray(state["mahalanobis_inv_cov"])
+    )
+    per_flight, hours = threshold_windows(
+        val_f + list(threshold_only or []), cfg.data, cfg.data.stride
+    )
+    thresholds = choose_thresholds(ae, maha, norm, net, per_flight, hours, cfg)
+    trained_by = state.pop("meta", {})
+    state.update(thresholds)
+    state["thresholds_only"] = {"from": str(ckpt), "trained_by": trained_by}
+    return TrainResult(ae, net, state, parity, load_namer(ckpt, old))
