@@ -6,10 +6,17 @@
 # only, are placed for that rule). The fault windows of the first 150 ms after onset are in the
 # classifier's set three times: a dev probe (docs/learning_experiments.md §17) found the diagonal
 # pairs, whose commands barely move while the specific force halves, slowest in those windows.
+# The slow trigger fires on 3 of the last 4 windows (not 6 of 8): the diagonal pairs' evidence
+# sits between the two thresholds from the first windows, and a shorter debounce, whose threshold
+# the same normal flights place higher (6.6 against 4.5), names them about 30 ms sooner
+# (docs/learning_experiments.md §19).
 #   fdid train --config docs/recipes/outputs.yaml --data data/campaigns/train \
 #     --val-data data/campaigns/val-normal --threshold-data data/campaigns/val-normal-b \
 #     --namer-data data/campaigns/train-partial --namer-data data/campaigns/train-b \
 #     --out data/checkpoints/outputs
+# The shipped bundle's thresholds were chosen again for the 3-of-4 rule without retraining (the
+# networks do not depend on it): the same command with --thresholds-only data/checkpoints/outputs
+# --out data/checkpoints/outputs-r (its namer campaigns are then not read).
 data:
   channels: [accel, gyro, outputs]
   early_s: 0.15
@@ -17,3 +24,5 @@ data:
 decision:
   fault_debounce_n: 1
   fault_debounce_m: 1
+  slow_debounce_n: 3
+  slow_debounce_m: 4
