@@ -2,10 +2,11 @@
 classifier's two triggers names the losses soonest, each rule's thresholds placed as ``fdid
 train`` places them? The networks do not depend on the rule, so each candidate needs no training:
 the bundle's network outputs are computed once per flight (cached under ``--cache``), the
-thresholds chosen on the threshold flights (val-normal-b and val-normal, what training used
-besides its validation split), and each candidate run by ``evaluate_flight`` over the faults of
-train-b (flights the classifier and the detector never saw) and its normal flights (dev false
-alarms). The test campaigns are not read.
+thresholds chosen on the threshold flights (val-normal-b and val-normal: 19.2 of the 19.6 h
+training used, which adds its validation split's flights before their onsets; the shipped
+3-of-4 rule's thresholds came out the same to two decimals), and each candidate run by
+``evaluate_flight`` over the faults of train-b (flights the classifier and the detector never
+saw) and its normal flights (dev false alarms). The test campaigns are not read.
 
     .venv/bin/python tools/trigger_debounce.py --models models/outputs --cache build/debounce \\
         "[[1,1,6,8],[1,1,3,3],[1,1,3,4],[2,2,6,8]]"
