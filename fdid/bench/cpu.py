@@ -179,7 +179,7 @@ def _replay(models: Any, tlog: Path, paced: bool, work: Path) -> dict[str, Any]:
         "daemon_code_pct_of_vehicle_time": round(100 * busy / vehicle_s, 2),
         "frames": svc.scanner.stats.frames,
         "imu_samples": svc.counts["imu"],
-        "paths": getattr(pipe, "path", "imu"),  # the path deciding at the end
+        "path": getattr(pipe, "path", "imu"),  # the path deciding at the end
         **{k: v for k, v in pipe.stats.items() if k.endswith(("windows", "classified", "calm"))},
         "events": len(svc.events),
     }
@@ -260,8 +260,9 @@ def main(argv: list[str] | None = None) -> int:
     models = (args.models or default_models()).resolve()
     load = Path("/proc/loadavg").read_text().split()[:3]
     if args.mode == "live":
-        out = live(models, args.hz, args.window, args.py_spy, args.record, args.config,
-                   args.mission)
+        out = live(
+            models, args.hz, args.window, args.py_spy, args.record, args.config, args.mission
+        )
     else:
         if args.tlog is None:
             p.error("replay needs a TLOG")

@@ -238,16 +238,16 @@ def choose_thresholds(
     maha: Mahalanobis,
     norm: Normaliser,
     net: Dclnn,
-    per_flight: list[np.ndarray],
-    hours: float,
+    normal_flights: list[FlightData],
     cfg: TrainConfig,
 ) -> dict[str, Any]:
-    """Each trigger's threshold on validation normal flights (``per_flight``: (N, window, C)
-    arrays at the daemon's stride, one per airborne span, see ``threshold_windows``), scored as
+    """Each trigger's threshold on the normal windows of the validation and threshold flights
+    (at the daemon's stride, one run per airborne span, see ``threshold_windows``), scored as
     the daemon scores them (the autoencoder every ``detector_every``-th window from the first),
     debounced as the Decider debounces, for an equal share of the false-alarm target. The
     checkpoint state's threshold entries."""
     d = cfg.decision
+    per_flight, hours = threshold_windows(normal_flights, cfg.data, cfg.data.stride)
     flights = [x for x in per_flight if len(x)]
     t0 = time.monotonic()
     errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
@@ -363,8 +363,7 @@ def train(
             metric=_accuracy,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
-    per_flight, hours = threshold_windows(val_f + list(threshold_only or []), dc, dc.stride)
-    thresholds = choose_thresholds(ae, maha, norm, net, per_flight, hours, cfg)
+    thresholds = choose_thresholds(ae, maha, norm, net, val_f + list(threshold_only or []), cfg)
     # --- the partial-loss namer, last: the networks above are as they would be without it -----
     namer, namer_info = None, {}
     namer_train, namer_val = split_flights(list(namer_only or []), dc.val_fraction, cfg.seed)
@@ -441,10 +440,7 @@ def rethreshold(
     maha = Mahalanobis.from_params(
         np.asarray(state["mahalanobis_mean"]), np.asarray(state["mahalanobis_inv_cov"])
     )
-    per_flight, hours = threshold_windows(
-        val_f + list(threshold_only or []), cfg.data, cfg.data.stride
-    )
-    thresholds = choose_thresholds(ae, maha, norm, net, per_flight, hours, cfg)
+    thresholds = choose_thresholds(ae, maha, norm, net, val_f + list(threshold_only or []), cfg)
     trained_by = state.pop("meta", {})
     state.update(thresholds)
     state["thresholds_only"] = {"from": str(ckpt), "trained_by": trained_by}
