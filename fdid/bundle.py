@@ -19,6 +19,7 @@ from fdid.decision import Decider, DecisionConfig
 from fdid.errors import BundleError
 from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.scoring import Mahalanobis
+from fdid.thrust import WindowDrop
 from fdid.windows import Normaliser, channel_indices
 
 MANIFEST = "manifest.json"
@@ -56,6 +57,15 @@ class Bundle:
     namer: Any = None  # the partial-loss namer's session, if the bundle has one
     namer_motors: tuple[int, ...] = ()  # the motor of each of its outputs
     gate_limits: np.ndarray | None = None  # the gate's limits (fdid.gate), if any
+    thrust_threshold: float | None = None  # the thrust trigger's (fdid.thrust), if any
+    thrust_drop: WindowDrop | None = None  # ... and the drop of its windows
+
+    def drops(self, raw_windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) raw (not normalised) windows → (B,) thrust drops (fdid.thrust);
+        zeros for a bundle without the thrust trigger."""
+        if self.thrust_drop is None:
+            return np.zeros(len(raw_windows))
+        return self.thrust_drop(raw_windows)
 
     def calm(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B,) bool: the gate finds them plainly
@@ -80,6 +90,7 @@ class Bundle:
             self.slow_threshold,
             namer=namer,
             namer_motors=self.namer_motors,
+            thrust_threshold=self.thrust_threshold,
         )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
@@ -144,6 +155,10 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         fault_threshold = None if ft is None else float(ft)
         st = m["classifier"].get("slow_threshold")
         slow_threshold = None if st is None else float(st)
+        tt = m["classifier"].get("thrust_threshold") if decision.thrust_trigger else None
+        thrust_threshold = None if tt is None else float(tt)
+        if decision.thrust_trigger and thrust_threshold is None:
+            raise BundleError(f"{mpath}: the thrust trigger is on but has no thrust_threshold")
         nm = m.get("namer")
         namer_motors = tuple(int(k) for k in nm["motors"]) if nm is not None else ()
         namer_file = nm["file"] if nm is not None else None
@@ -165,6 +180,12 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         raise BundleError(f"{mpath}: the model gate needs {N_FEATURES * c} limits")
     if gate_limits is not None and fault_threshold is None:
         raise BundleError(f"{mpath}: a model gate needs the classifier trigger")
+    thrust_drop = None
+    if thrust_threshold is not None:
+        try:
+            thrust_drop = WindowDrop(decision.thrust_drop(), channels, window, rate)
+        except ValueError as e:
+            raise BundleError(f"{mpath}: thrust trigger: {e}") from None
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
     detector = _session(d / m["detector"]["file"], threads, batch)
@@ -218,6 +239,8 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         namer,
         namer_motors,
         gate_limits,
+        thrust_threshold,
+        thrust_drop,
     )
     try:
         bundle.decider()

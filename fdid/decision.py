@@ -1,13 +1,15 @@
 """From window scores to events: the debounced thresholds, the classifier's verdict and the
 one-alert-per-event logic, as a small state machine over vehicle time.
 
-Up to three triggers, each debounced N of M with its own threshold chosen for an equal share of
+Up to four triggers, each debounced N of M with its own threshold chosen for an equal share of
 the false-alarm budget: the unsupervised AutoEnc's Mahalanobis score (any anomaly), and, when the
 bundle has them, the classifier's fault evidence ``log P(fault) - log P(no fault)`` (the known
 faults, which it sees within tens of milliseconds while the reconstruction error is still small)
 twice: high for a few windows (the fast trigger), or moderate for longer (the slow trigger:
 single motors and diagonal pairs, whose evidence plateaus about as high as hard manoeuvres reach
-for a moment, but does not fall back).
+for a moment, but does not fall back); and, for a bundle that reads the motor outputs, the
+window's thrust drop (:mod:`fdid.thrust`) while the evidence leans to a fault: a loss takes
+thrust the commands still ask for, a manoeuvre does not.
 
 The cause is the classifier's mean class probabilities over the latest windows; a partial loss's
 motor comes from the first windows of the evidence run that led to the trigger instead
@@ -31,6 +33,7 @@ from scipy.special import logsumexp
 
 from fdid.classes import FaultClass
 from fdid.events import Event
+from fdid.thrust import ThrustDrop
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,31 @@ class DecisionConfig:
     # the trigger, this long (its later windows drift to other motors); 0: as any other class
     partial_span_s: float = 0.15
     clear_windows: int = 50  # windows back under the threshold before a "clear"
+    # a fourth trigger, for a bundle that reads the motor outputs: the window's thrust drop
+    # (fdid.thrust: the specific force fallen against the commanded thrust) above a threshold of
+    # its own while the classifier's fault evidence is above ``thrust_evidence``, on n of the last
+    # m windows; the drop's settings follow (the training vehicle's thrust curve and rotor lag)
+    thrust_trigger: bool = False
+    thrust_evidence: float = 0.0
+    thrust_debounce_n: int = 1
+    thrust_debounce_m: int = 1
+    thrust_tau_s: float = 0.064
+    thrust_last_rows: int = 2
+    thrust_ref_rows: int = 12
+    thrust_expo: float = 0.65
+    thrust_spin_min: float = 0.05
+    thrust_spin_max: float = 0.95
+
+    def thrust_drop(self) -> ThrustDrop:
+        """The thrust drop's settings (:mod:`fdid.thrust`)."""
+        return ThrustDrop(
+            self.thrust_tau_s,
+            self.thrust_last_rows,
+            self.thrust_ref_rows,
+            self.thrust_expo,
+            self.thrust_spin_min,
+            self.thrust_spin_max,
+        )
 
 
 NORMAL, PENDING, ALERT = "normal", "pending", "alert"
@@ -83,8 +111,10 @@ class Decider:
         slow_threshold: float | None = None,
         namer: Namer | None = None,
         namer_motors: tuple[int, ...] = (),
+        thrust_threshold: float | None = None,
     ) -> None:
         self.threshold = float(threshold)
+        self.thrust_threshold = None if thrust_threshold is None else float(thrust_threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
         self.slow_threshold = None if slow_threshold is None else float(slow_threshold)
         self.classes = classes
@@ -96,6 +126,10 @@ class Decider:
             self.fault_threshold is None or not 1 <= cfg.slow_debounce_n <= cfg.slow_debounce_m
         ):
             raise ValueError("a slow trigger needs the fast one and 1 ≤ slow_debounce_n ≤ m")
+        if self.thrust_threshold is not None and (
+            self.fault_threshold is None or not 1 <= cfg.thrust_debounce_n <= cfg.thrust_debounce_m
+        ):
+            raise ValueError("a thrust trigger needs the fast one and 1 ≤ thrust_debounce_n ≤ m")
         if not isinstance(cfg.detector_every, int) or cfg.detector_every < 1:
             raise ValueError("detector_every must be a whole number ≥ 1")
         if not cfg.partial_span_s >= 0:
@@ -122,6 +156,7 @@ class Decider:
         self._recent: deque[tuple[bool, int]] = deque(maxlen=self.cfg.debounce_m)
         self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.fault_debounce_m)
         self._recent_slow: deque[tuple[bool, int]] = deque(maxlen=max(1, self.cfg.slow_debounce_m))
+        self._recent_thrust: deque[tuple[bool, int]] = deque(maxlen=self.cfg.thrust_debounce_m)
         self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
@@ -144,6 +179,7 @@ class Decider:
         window: Any = None,
         calm: bool = False,
         ae_due: bool = False,
+        drop: Callable[[], float] | None = None,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
@@ -156,7 +192,11 @@ class Decider:
         (``ae_due``) a missing score counts as below its threshold, and unless the autoencoder
         fires the classifier is not asked and its evidence counts as below both of its
         thresholds (the gate's limits are chosen so that both were, on every such training
-        window); otherwise every window is classified."""
+        window); otherwise every window is classified. The caller does not call a window calm
+        whose thrust drop is above its threshold.
+
+        ``drop``: a function giving the window's thrust drop (:mod:`fdid.thrust`), asked only
+        when the bundle has the thrust trigger and the evidence is above ``thrust_evidence``."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -179,13 +219,21 @@ class Decider:
             if self.slow_threshold is not None:
                 self._recent_slow.append((bool(evidence > self.slow_threshold), time_usec))
                 fired_cls |= sum(a for a, _ in self._recent_slow) >= cfg.slow_debounce_n
+            if self.thrust_threshold is not None:
+                hit = bool(
+                    evidence > cfg.thrust_evidence
+                    and drop is not None
+                    and drop() > self.thrust_threshold
+                )
+                self._recent_thrust.append((hit, time_usec))
+                fired_cls |= sum(a for a, _ in self._recent_thrust) >= cfg.thrust_debounce_n
         fired = fired_ae or fired_cls
         if self.state == NORMAL:
             if not fired:
                 return []
             self.state = PENDING
             self._trigger_usec = time_usec
-            recent = (*self._recent, *self._recent_cls, *self._recent_slow)
+            recent = (*self._recent, *self._recent_cls, *self._recent_slow, *self._recent_thrust)
             firsts = [t for a, t in recent if a]
             self._first_above_usec = min(firsts)
             self._above_run = 0

@@ -132,8 +132,18 @@ class Pipeline:
         start = self._rows % b.window  # the oldest row of the window
         rows = self._ring[start : start + b.window]
         x = self._normaliser.apply(rows)[None]
-        # the gate, asked only while the decider heeds it: a calm window runs neither model
+        drops: list[float] = []
+
+        def drop() -> float:  # the thrust drop (fdid.thrust), at most once per window
+            if not drops:
+                drops.append(float(b.drops(rows[None])[0]))
+            return drops[0]
+
+        # the gate, asked only while the decider heeds it: a calm window runs neither model,
+        # unless its thrust drop is above the thrust trigger's threshold
         calm = self.decider.gate_active and bool(b.calm(x)[0])
+        if calm and b.thrust_threshold is not None:
+            calm = drop() <= b.thrust_threshold
         self.stats["calm"] += calm
         due = n % b.decision.detector_every == 0  # anchored to vehicle time, as the windows
         score: float | None = None
@@ -151,6 +161,6 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        events = self.decider.step(t_usec, score, classify, x, calm, due)  # x: for the namer
+        events = self.decider.step(t_usec, score, classify, x, calm, due, drop)  # x: the namer's
         path = "outputs" if self.needs_outputs else "imu"  # which models decided
         return [replace(e, detail={**e.detail, "path": path}) for e in events]

@@ -161,19 +161,23 @@ def choose_trigger_thresholds(
     decision: DecisionConfig,
     rule: str | None = None,
     floors: dict[str, float] | None = None,
+    drops: list[np.ndarray] | None = None,
 ) -> dict[str, object]:
     """Each trigger's threshold from normal flight, debounced as the Decider debounces, for an
     equal share of ``decision.target_false_alarms_per_hour``: ``detector_scores`` (one array per
     airborne run, the autoencoder's turns only), ``evidence`` (the classifier's fault evidence
     of every window, per run; None: no classifier trigger). ``rule`` overrides the decision's;
-    ``floors`` (``threshold``, ``fault_threshold``, ``slow_threshold``) are lowest values allowed.
+    ``floors`` (``threshold``, ``fault_threshold``, ``slow_threshold``, ``thrust_threshold``) are
+    lowest values allowed; ``drops`` (the thrust drop of every window, per run, as ``evidence``;
+    None: no thrust trigger) counts only where the evidence is above ``thrust_evidence``.
     Returns the manifest's entries: each threshold and, under ``<name>_choice``, how it was
     reached (:class:`ThresholdChoice` as a dict)."""
     d = decision
     rule = rule or d.threshold_rule
     classifier = d.classifier_trigger and evidence is not None
     slow = classifier and d.slow_debounce_n > 0
-    budget = d.target_false_alarms_per_hour / (1 + classifier + slow)
+    thrust = classifier and d.thrust_trigger and drops is not None
+    budget = d.target_false_alarms_per_hour / (1 + classifier + slow + thrust)
     floors = floors or {}
 
     def choose(key: str, series: list[np.ndarray]) -> None:
@@ -186,7 +190,7 @@ def choose_trigger_thresholds(
 
     out: dict[str, object] = {}
     choose("threshold", [debounced(s, d.debounce_n, d.debounce_m) for s in detector_scores])
-    for key in ("fault_threshold", "slow_threshold"):
+    for key in ("fault_threshold", "slow_threshold", "thrust_threshold"):
         out[key], out[f"{key}_choice"] = None, None
     if classifier:
         assert evidence is not None
@@ -199,4 +203,20 @@ def choose_trigger_thresholds(
                 "slow_threshold",
                 [debounced(e, d.slow_debounce_n, d.slow_debounce_m) for e in evidence],
             )
+        if thrust:
+            assert drops is not None
+            choose(
+                "thrust_threshold",
+                [
+                    debounced(thrust_scores(r, e, d.thrust_evidence), d.thrust_debounce_n,
+                              d.thrust_debounce_m)
+                    for r, e in zip(drops, evidence, strict=True)
+                ],
+            )  # fmt: skip
     return out
+
+
+def thrust_scores(drops: np.ndarray, evidence: np.ndarray, evidence_above: float) -> np.ndarray:
+    """(N,) thrust drops and (N,) fault evidence → (N,) the thrust trigger's score: the drop
+    where the evidence is above ``evidence_above``, -inf elsewhere (the Decider's rule)."""
+    return np.where(np.asarray(evidence) > evidence_above, np.asarray(drops, np.float64), -np.inf)

@@ -10,6 +10,10 @@ saw) and its normal flights (dev false alarms). The test campaigns are not read.
 
     .venv/bin/python tools/trigger_debounce.py --models models/outputs --cache build/debounce \\
         "[[1,1,6,8],[1,1,3,3],[1,1,3,4],[2,2,6,8]]"
+
+A candidate may also be a mapping of decision settings to change (docs/learning_experiments.md
+§20, the thrust trigger), e.g. ``'[{"thrust_trigger": true, "thrust_evidence": 2}]'``: the
+thrust drop of every window (fdid.thrust, cheap, no network) is then computed for its settings.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from fdid.dataset import FlightData, load_campaign
 from fdid.decision import fault_evidence_batch
 from fdid.evaluation.flights import evaluate_flight, network_outputs
 from fdid.scoring import choose_trigger_thresholds
+from fdid.thrust import WindowDrop
 
 CAMPAIGNS = Path("data/campaigns")
 DEV, THRESHOLD = "train-b", ("val-normal-b", "val-normal")
@@ -56,11 +61,25 @@ def _nets(cache: Path, camp: str, name: str):
     return z["errors"], z["logp"], z["t"]
 
 
+def _drops(f: FlightData, b, d) -> np.ndarray:
+    """The thrust drop of each of the flight's windows (the cached ones, in order)."""
+    x, _ = f.windows(b.window, b.stride, b.channels)
+    return WindowDrop(d.thrust_drop(), list(b.channels), b.window, b.rate_hz)(x)
+
+
+def _thrust_drops(args) -> np.ndarray:
+    models, f, d = args
+    return _drops(f, _bundle(models), d)
+
+
 def _run(args):
     models, cache, camp, f, d, thr = args
     b = _bundle(models)
     b.decision = d
-    b.threshold, b.fault_threshold, b.slow_threshold = thr
+    b.threshold, b.fault_threshold, b.slow_threshold, b.thrust_threshold = thr
+    b.thrust_drop = None
+    if thr[3] is not None:
+        b.thrust_drop = WindowDrop(d.thrust_drop(), list(b.channels), b.window, b.rate_hz)
     e, lp, _ = _nets(cache, camp, f.name)
     o = evaluate_flight(b, f, networks=(e, lp))
     late = o.first_alert_usec is None or o.onset_usec is None
@@ -85,20 +104,34 @@ def main() -> None:
             list(ex.map(_cache, [(a.models, a.cache / c, f) for f in fl], chunksize=2))
     faults = [f for f in camps[DEV] if f.onset_usec is not None]
     normal = [f for f in camps[DEV] if f.onset_usec is None]
-    for fn, fm, sn, sm in json.loads(a.candidates):
-        d = dataclasses.replace(base.decision, fault_debounce_n=fn, fault_debounce_m=fm,
-                                slow_debounce_n=sn, slow_debounce_m=sm)  # fmt: skip
-        scores, ev, sec = [], [], 0.0
+    for cand in json.loads(a.candidates):
+        if isinstance(cand, dict):
+            d = dataclasses.replace(base.decision, **cand)
+            label = json.dumps(cand)
+        else:
+            fn, fm, sn, sm = cand
+            d = dataclasses.replace(base.decision, fault_debounce_n=fn, fault_debounce_m=fm,
+                                    slow_debounce_n=sn, slow_debounce_m=sm)  # fmt: skip
+            label = f"fast {fn}/{fm} slow {sn}/{sm}"
+        scores, ev, drops, sec = [], [], [], 0.0
         for c in THRESHOLD:
-            for f in camps[c]:
+            fd = [None] * len(camps[c])
+            if d.thrust_trigger:
+                with ProcessPoolExecutor(a.workers) as ex:
+                    jobs = [(a.models, f, d) for f in camps[c]]
+                    fd = list(ex.map(_thrust_drops, jobs, chunksize=4))
+            for f, dr in zip(camps[c], fd, strict=True):
                 e, lp, t = _nets(a.cache, c, f.name)
                 runs, s = f.normal_run_index(t, base.window)
                 sec += s
                 for r in runs:
                     scores.append(base.scorer.score(e[r][:: d.detector_every]))
                     ev.append(fault_evidence_batch(lp[r], 0))
-        out = choose_trigger_thresholds(scores, ev, sec / 3600, d)
-        thr = (out["threshold"], out["fault_threshold"], out["slow_threshold"])
+                    if dr is not None:
+                        drops.append(dr[r])
+        out = choose_trigger_thresholds(scores, ev, sec / 3600, d, drops=drops or None)
+        thr = (out["threshold"], out["fault_threshold"], out["slow_threshold"],
+               out["thrust_threshold"])  # fmt: skip
         jobs = [(a.models, a.cache, DEV, f, d, thr) for f in faults + normal]
         with ProcessPoolExecutor(a.workers) as ex:
             rows = list(ex.map(_run, jobs, chunksize=8))
@@ -115,8 +148,9 @@ def main() -> None:
         severe = [r[2] is not None for r in part if r[1] <= 0.5]
 
         print(
-            f"fast {fn}/{fm} slow {sn}/{sm}: thresholds detector {thr[0]:.2f} fast {thr[1]:.2f} "
-            f"slow {thr[2]:.2f} on {sec / 3600:.1f} h | {len(full)} losses: median "
+            f"{label}: thresholds detector {thr[0]:.2f} fast {thr[1]:.2f} slow {thr[2]:.2f}"
+            + ("" if thr[3] is None else f" thrust {thr[3]:.3f}")
+            + f" on {sec / 3600:.1f} h | {len(full)} losses: median "
             f"{np.median(dd):.1f} ms, p95 {np.percentile(dd, 95):.1f}, missed {(dd >= 1e9).sum()}, "
             f"named at +100 ms {np.mean([r[3] == r[0] for r in full]):.3f}, +300 ms "
             f"{np.mean([r[4] == r[0] for r in full]):.3f} | partial detected: ≤ 0.5 "

@@ -94,7 +94,10 @@ def evaluate_flight(
     errors, logp = networks
     scores = bundle.scorer.score(errors) if len(errors) else np.zeros(0)
     detection = detection_score(bundle, scores, logp)
+    drops = bundle.drops(x)
     calm = bundle.calm(xn)
+    if bundle.thrust_threshold is not None:  # as the daemon: never calm past the thrust trigger
+        calm &= drops <= bundle.thrust_threshold
     spans = flight.airborne_spans() if gate and flight.tlog is not None else None
     span_of = (
         gate_windows(spans, t, (bundle.window - 1) / bundle.rate_hz)
@@ -119,7 +122,9 @@ def evaluate_flight(
         due = (kgrid[i] // bundle.stride) % every == 0  # anchored to vehicle time, as the daemon
         skip = bool(calm[i]) and decider.gate_active  # as the daemon: no model on a calm window
         s = float(scores[i]) if due and not skip else None
-        step = decider.step(int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due)
+        step = decider.step(
+            int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due, lambda i=i: drops[i]
+        )
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
         for e in step:

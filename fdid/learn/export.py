@@ -149,6 +149,14 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "fault_threshold_choice": state.get("fault_threshold_choice"),
             "slow_threshold": state.get("slow_threshold"),
             "slow_threshold_choice": state.get("slow_threshold_choice"),
+            **(
+                {
+                    "thrust_threshold": state.get("thrust_threshold"),
+                    "thrust_threshold_choice": state.get("thrust_threshold_choice"),
+                }
+                if cfg.decision.thrust_trigger
+                else {}
+            ),
         },
         **({"namer": _namer_entry(namer, state)} if namer is not None else {}),
         "training": {

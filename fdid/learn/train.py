@@ -30,6 +30,7 @@ from fdid.learn.data import (
 from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, choose_trigger_thresholds
+from fdid.thrust import WindowDrop
 from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
@@ -255,9 +256,16 @@ def choose_thresholds(
     ev = None
     if d.classifier_trigger:
         ev = [fault_evidence_batch(log_probs(norm.apply(x)), NONE) for x in flights]
-    out = choose_trigger_thresholds(scores, ev, hours, d)
+    drops = None
+    if d.classifier_trigger and d.thrust_trigger:  # raw windows, as the daemon computes it
+        drop = WindowDrop(
+            d.thrust_drop(), channel_indices(cfg.data.channels), cfg.data.window, cfg.data.rate_hz
+        )
+        drops = [drop(x) for x in flights]
+    out = choose_trigger_thresholds(scores, ev, hours, d, drops=drops)
     for key, name in (("threshold", "detector"), ("fault_threshold", "classifier trigger"),
-                      ("slow_threshold", "slow trigger")):  # fmt: skip
+                      ("slow_threshold", "slow trigger"),
+                      ("thrust_threshold", "thrust trigger")):  # fmt: skip
         c = out[f"{key}_choice"]
         if c is not None:
             log.info(
