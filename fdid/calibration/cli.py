@@ -220,6 +220,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         "detector": bundle.threshold,
         "fast": bundle.fault_threshold,
         "slow": bundle.slow_threshold,
+        "thrust": bundle.thrust_threshold,
     }
     section = rep.bundle_section(label, dest, fit, thr, held, target, bundle)
     section["left_out"] = left

@@ -3,7 +3,7 @@ estimate of its false-alarm rate.
 
 Fitted per vehicle (the networks are the base bundle's): the per-channel normalisation (so the
 vehicle's normal flight reaches the networks as the base's training flight did), the detector's
-Mahalanobis model of the autoencoder's errors, the three triggers' thresholds (chosen as training
+Mahalanobis model of the autoencoder's errors, each trigger's threshold (chosen as training
 chooses them, never below the base bundle's) and the model gate's scales (the base's level times
 each gate feature's percentile over the vehicle's normal windows).
 
@@ -28,7 +28,7 @@ from fdid.evaluation.flights import (
     network_outputs,
 )
 from fdid.gate import DEFAULT_QUANTILE, calm, gate_features
-from fdid.scoring import Mahalanobis, choose_trigger_thresholds, debounced
+from fdid.scoring import Mahalanobis, choose_trigger_thresholds, debounced, thrust_scores
 from fdid.windows import Normaliser
 
 log = logging.getLogger(__name__)
@@ -49,6 +49,7 @@ class FlightRuns:
     errors: np.ndarray | None = None  # (N, D) the detector's error vectors
     logp: np.ndarray | None = None  # (N, K) the classifier's log-probabilities
     gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th normal window
+    drops: np.ndarray | None = None  # (N,) thrust drops (fdid.thrust), for a thrust trigger
 
     @property
     def name(self) -> str:
@@ -75,7 +76,8 @@ class Fit:
 def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     runs, seconds = flight.normal_run_index(t, bundle.window)
-    return FlightRuns(flight, x, runs, seconds / 3600.0)
+    drops = bundle.drops(x) if bundle.thrust_threshold is not None else None
+    return FlightRuns(flight, x, runs, seconds / 3600.0, drops=drops)
 
 
 def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
@@ -124,7 +126,13 @@ def fit_parts(
         floors["fault_threshold"] = bundle.fault_threshold
     if bundle.slow_threshold is not None:
         floors["slow_threshold"] = bundle.slow_threshold
-    thresholds = choose_trigger_thresholds(scores, evidence, hours, decision, rule, floors)
+    drops = None
+    if bundle.thrust_threshold is not None:
+        floors["thrust_threshold"] = bundle.thrust_threshold
+        drops = [f.drops[r] for f in flights for r in f.runs]  # type: ignore[index]
+    thresholds = choose_trigger_thresholds(
+        scores, evidence, hours, decision, rule, floors, drops=drops
+    )
     limits, share = None, None
     level = _gate_level(bundle)
     feats = [f.gate for f in flights if f.gate is not None and len(f.gate)]
@@ -145,6 +153,7 @@ def calibrated(bundle: Bundle, fit: Fit) -> Bundle:
         threshold=float(t["threshold"]),  # type: ignore[arg-type]
         fault_threshold=None if t["fault_threshold"] is None else float(t["fault_threshold"]),  # type: ignore[arg-type]
         slow_threshold=None if t["slow_threshold"] is None else float(t["slow_threshold"]),  # type: ignore[arg-type]
+        thrust_threshold=None if t["thrust_threshold"] is None else float(t["thrust_threshold"]),  # type: ignore[arg-type]
         gate_limits=fit.gate_limits,
     )
 
@@ -201,6 +210,11 @@ def _held_out(b: Bundle, fr: FlightRuns, o: FlightOutcome) -> HeldOut:
         if b.slow_threshold is not None:
             peaks["slow"] = _peak(
                 debounced(ev, d.slow_debounce_n, d.slow_debounce_m), b.slow_threshold
+            )
+        if b.thrust_threshold is not None and fr.drops is not None:
+            thrust = thrust_scores(fr.drops[normal], ev, d.thrust_evidence)
+            peaks["thrust"] = _peak(
+                debounced(thrust, d.thrust_debounce_n, d.thrust_debounce_m), b.thrust_threshold
             )
     above_s = float(np.sum(o.detection[normal] > 1.0)) * b.stride / b.rate_hz
     return HeldOut(fr.name, fr.hours, o.false_alarms, peaks, above_s, above_s >= FAULT_LIKE_S)

@@ -16,7 +16,12 @@ from fdid.windows import CHANNEL_GROUPS
 MIN_MINUTES = 10.0  # less normal flight than this gives thresholds nobody should trust
 GOOD_MINUTES = 20.0
 LOW_SPREAD = 0.3  # a gyro spread under this share of the base's: hardly any manoeuvring
-TRIGGERS = (("detector", "threshold"), ("fast", "fault_threshold"), ("slow", "slow_threshold"))
+TRIGGERS = (
+    ("detector", "threshold"),
+    ("fast", "fault_threshold"),
+    ("slow", "slow_threshold"),
+    ("thrust", "thrust_threshold"),
+)
 
 
 def bundle_section(

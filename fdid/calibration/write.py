@@ -24,8 +24,9 @@ def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any])
     det["mahalanobis_inv_cov"] = fit.scorer.inv_cov_.tolist()
     det["threshold"], det["threshold_choice"] = t["threshold"], t["threshold_choice"]
     cl = m["classifier"]
-    for key in ("fault_threshold", "slow_threshold"):
-        cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
+    for key in ("fault_threshold", "slow_threshold", "thrust_threshold"):
+        if key in cl or t[key] is not None:
+            cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
     if fit.gate_limits is not None:
         gate = cl["gate"]
         gate["limits"] = [float(v) for v in fit.gate_limits]
@@ -63,5 +64,6 @@ def base_entry(base: Bundle, given: str) -> dict[str, Any]:
             "detector": base.threshold,
             "fast": base.fault_threshold,
             "slow": base.slow_threshold,
+            **({"thrust": base.thrust_threshold} if base.thrust_threshold is not None else {}),
         },
     }
