@@ -75,6 +75,7 @@ class DecisionConfig:
     thrust_tau_s: float = 0.064
     thrust_last_rows: int = 2
     thrust_ref_rows: int = 12
+    thrust_ref_start_row: int = 0
     thrust_expo: float = 0.65
     thrust_spin_min: float = 0.05
     thrust_spin_max: float = 0.95
@@ -85,6 +86,7 @@ class DecisionConfig:
             self.thrust_tau_s,
             self.thrust_last_rows,
             self.thrust_ref_rows,
+            self.thrust_ref_start_row,
             self.thrust_expo,
             self.thrust_spin_min,
             self.thrust_spin_max,

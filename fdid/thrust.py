@@ -9,7 +9,7 @@ only as a relation between two channel groups. The drop is window-local (nothing
 windows, so a gap, a restart or a batch of recorded windows all give the same number):
 
     ratio_k = -accel_z_k / lag(Σ_i thrust(cmd_i))_k      (k: the window's rows)
-    drop    = log(median(ratio, first ref_rows) / mean(ratio, last last_rows))
+    drop    = log(median(ratio, ref_rows from ref_start_row) / mean(ratio, last last_rows))
 
 ``thrust`` inverts ArduPilot's thrust curve (``MOT_THST_EXPO``, ``MOT_SPIN_MIN``/``MAX``) and
 ``lag`` is a first-order lag of the rotors' time constant, started at the window's first row.
@@ -33,6 +33,7 @@ class ThrustDrop:
     tau_s: float = 0.064  # the rotors' time constant about hover
     last_rows: int = 2
     ref_rows: int = 12
+    ref_start_row: int = 0  # the reference: ref_rows from this row (0: the window's first)
     thrust_expo: float = 0.65  # MOT_THST_EXPO
     spin_min: float = 0.05  # MOT_SPIN_MIN (the simulated F450's; ArduPilot's default is 0.15)
     spin_max: float = 0.95  # MOT_SPIN_MAX
@@ -40,8 +41,12 @@ class ThrustDrop:
     def check(self, window: int) -> None:
         if not self.tau_s > 0:
             raise ValueError("thrust_tau_s must be positive")
-        if min(self.last_rows, self.ref_rows) < 1 or self.ref_rows + self.last_rows > window:
-            raise ValueError(f"thrust rows: 1 ≤ last, 1 ≤ ref, last + ref ≤ the window ({window})")
+        rows = self.ref_start_row + self.ref_rows + self.last_rows
+        if min(self.last_rows, self.ref_rows) < 1 or self.ref_start_row < 0 or rows > window:
+            raise ValueError(
+                f"thrust rows: 1 ≤ last, 1 ≤ ref, 0 ≤ ref start, start + ref + last ≤ the window "
+                f"({window})"
+            )
         if not 0.0 <= self.thrust_expo <= 1.0 or not 0.0 <= self.spin_min < self.spin_max <= 1.0:
             raise ValueError("thrust curve: expo in 0..1 and 0 ≤ spin_min < spin_max ≤ 1")
 
@@ -70,7 +75,8 @@ class ThrustDrop:
         ``lag``: :meth:`lag_weights` for W."""
         t = self.thrust(windows[:, :, outputs]) @ lag.T  # (N, W) the lagged thrust
         ratio = np.maximum(-windows[:, :, accel_z], _FLOOR) / np.maximum(t, _FLOOR)
-        base = np.median(ratio[:, : self.ref_rows], axis=1)
+        a = self.ref_start_row
+        base = np.median(ratio[:, a : a + self.ref_rows], axis=1)
         end = ratio[:, -self.last_rows :].mean(axis=1)
         return np.log(base) - np.log(end)
 

@@ -420,3 +420,41 @@ def test_thresholds_only_keeps_the_networks_and_moves_only_the_thresholds(
     run_campaign(CampaignSpec(flights=2, seed=4344, duration_s=10.0, kinds=("none",)), other,
                  workers=1, progress=False)  # fmt: skip
     assert main([*base, "--config", str(longer), "--val-data", str(other), *again]) == 2
+
+
+def test_thresholds_only_from_a_bundle_adds_the_thrust_trigger_with_the_same_networks(
+    tiny_campaign: Path, tiny_outputs_bundle: Path, tmp_path: Path
+) -> None:
+    """A shipped bundle (no checkpoint at hand) gets new decision settings and thresholds: the
+    same ONNX files byte for byte, the thrust trigger's threshold chosen on the same flights,
+    the other triggers' thresholds as they were; other data settings or the same folder: exit 2."""
+    recipe = tiny_outputs_bundle.parent / "recipe.yaml"
+    thrust = tmp_path / "thrust.yaml"
+    thrust.write_text(
+        recipe.read_text().replace(
+            "decision: {detector_every: 2}",
+            "decision: {detector_every: 2, thrust_trigger: true, thrust_evidence: -20.0}",
+        )
+    )
+    out = tmp_path / "bundle"
+    base = ["train", "--data", str(tiny_campaign), "--workers", "1", "--config", str(thrust)]
+    assert main([*base, "--out", str(out), "--thresholds-only", str(tiny_outputs_bundle)]) == 0
+    a = json.loads((tiny_outputs_bundle / "manifest.json").read_text())
+    b = json.loads((out / "manifest.json").read_text())
+    assert a["files"] == b["files"]
+    for name in a["files"]:
+        assert (out / name).read_bytes() == (tiny_outputs_bundle / name).read_bytes()
+    assert b["classifier"]["fault_threshold"] == pytest.approx(a["classifier"]["fault_threshold"])
+    assert b["detector"]["threshold"] == pytest.approx(a["detector"]["threshold"])
+    assert b["decision"]["thrust_trigger"] is True
+    assert b["classifier"]["thrust_threshold_choice"]["alarms_at_threshold"] == 0
+    assert b["training"]["thresholds_only"]["from"] == str(tiny_outputs_bundle)
+    bundle = load_bundle(out)
+    assert bundle.thrust_threshold == pytest.approx(b["classifier"]["thrust_threshold"])
+    assert bundle.thrust_drop is not None
+    # the data settings may not change, and the bundle is not written over itself
+    wider = tmp_path / "wider.yaml"
+    wider.write_text(thrust.read_text().replace("data: {", "data: {window: 30, "))
+    again = ["--thresholds-only", str(tiny_outputs_bundle)]
+    assert main([*base[:-2], "--config", str(wider), "--out", str(tmp_path / "x"), *again]) == 2
+    assert main([*base, "--out", str(tiny_outputs_bundle), *again]) == 2

@@ -94,16 +94,27 @@ def main() -> None:
     p.add_argument("--models", required=True, help="the bundle")
     p.add_argument("--cache", required=True, type=Path, help="network outputs, per flight")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="place the thresholds on the threshold flights already cached (fewer hours: a "
+        "quick first look; the shipped thresholds come from fdid train)",
+    )
     a = p.parse_args()
     base = load_bundle(a.models, threads=1)
     camps = {c: load_campaign(CAMPAIGNS / c, base.rate_hz, workers=a.workers, progress=False)
              for c in (DEV, *THRESHOLD)}  # fmt: skip
+    if a.cached_only:
+        for c in THRESHOLD:
+            camps[c] = [f for f in camps[c] if (a.cache / c / f"{f.name}.npz").exists()][:-1]
+            # (the newest one left out: a cache being written beside this run may be partial)
     with ProcessPoolExecutor(a.workers) as ex:
         for c, fl in camps.items():
             (a.cache / c).mkdir(parents=True, exist_ok=True)
             list(ex.map(_cache, [(a.models, a.cache / c, f) for f in fl], chunksize=2))
     faults = [f for f in camps[DEV] if f.onset_usec is not None]
     normal = [f for f in camps[DEV] if f.onset_usec is None]
+    memo: dict = {}
     for cand in json.loads(a.candidates):
         if isinstance(cand, dict):
             d = dataclasses.replace(base.decision, **cand)
@@ -116,10 +127,13 @@ def main() -> None:
         scores, ev, drops, sec = [], [], [], 0.0
         for c in THRESHOLD:
             fd = [None] * len(camps[c])
-            if d.thrust_trigger:
+            key = (c, d.thrust_drop())
+            if d.thrust_trigger and key not in memo:  # the drops depend on their settings only
                 with ProcessPoolExecutor(a.workers) as ex:
                     jobs = [(a.models, f, d) for f in camps[c]]
-                    fd = list(ex.map(_thrust_drops, jobs, chunksize=4))
+                    memo[key] = list(ex.map(_thrust_drops, jobs, chunksize=4))
+            if d.thrust_trigger:
+                fd = memo[key]
             for f, dr in zip(camps[c], fd, strict=True):
                 e, lp, t = _nets(a.cache, c, f.name)
                 runs, s = f.normal_run_index(t, base.window)

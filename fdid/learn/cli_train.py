@@ -49,10 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
     p.add_argument(
         "--thresholds-only",
-        metavar="CKPT",
-        help="train nothing: take the networks, normalisation and namer of checkpoint CKPT and "
-        "choose only the thresholds again, for this recipe's decision settings (its trigger "
-        "debounce), on the same campaigns CKPT was trained on",
+        metavar="CKPT|BUNDLE",
+        help="train nothing: take the networks, normalisation and namer of checkpoint CKPT (or "
+        "of an exported bundle folder) and choose only the thresholds again, for this recipe's "
+        "decision settings (its triggers and their debounce), on the same campaigns it was "
+        "trained on; from a bundle, --out is the new bundle folder (run fdid gate on it after)",
     )
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
@@ -61,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from fdid.dataset import load_campaign
     from fdid.learn.allocator import keep_freed_memory
     from fdid.learn.config import load_config
+    from fdid.learn.rebundle import is_bundle, rethreshold_bundle
     from fdid.learn.train import rethreshold, save_checkpoint, train
 
     cfg = load_config(args.config)
@@ -83,6 +85,11 @@ def run(args: argparse.Namespace) -> int:
         len(args.data),
         time.monotonic() - t0,
     )
+    if args.thresholds_only and is_bundle(Path(args.thresholds_only)):
+        src, out = Path(args.thresholds_only), Path(args.out)
+        rethreshold_bundle(src, flights, cfg, val_only, thr_only, out, args.command_line)
+        log.info("bundle written to %s in %.1f s", out, time.monotonic() - t0)
+        return 0
     if args.thresholds_only:
         result = rethreshold(Path(args.thresholds_only), flights, cfg, val_only, thr_only)
     else:

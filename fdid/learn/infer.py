@@ -23,8 +23,6 @@ class OrtScorer:
     an autoencoder gives its error vectors, a DCLNN its class log-probabilities."""
 
     def __init__(self, net: AutoEnc | Dclnn, threads: int, batch: int = 1024) -> None:
-        import onnxruntime as ort
-
         cfg = net.cfg
         if isinstance(net, AutoEnc):
             head, self.outputs = ErrorHead(net), 2 * cfg.channels
@@ -36,6 +34,19 @@ class OrtScorer:
             to_onnx(head.eval(), cfg.window, cfg.channels, path, "y")  # eval() reaches the net
             model = path.read_bytes()
         net.train(was_training)
+        self._open(model, threads, batch)
+
+    @classmethod
+    def from_file(cls, path: Path, outputs: int, threads: int, batch: int = 1024) -> OrtScorer:
+        """A bundle's exported network (its detector or classifier file) run the same way."""
+        self = cls.__new__(cls)
+        self.outputs = outputs
+        self._open(Path(path).read_bytes(), threads, batch)
+        return self
+
+    def _open(self, model: bytes, threads: int, batch: int) -> None:
+        import onnxruntime as ort
+
         # one single-threaded session run on ``threads`` batches at once: a third faster here
         # than one session with that many threads, and the same numbers as the daemon's session
         self._session = ort.InferenceSession(

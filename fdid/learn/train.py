@@ -247,11 +247,24 @@ def choose_thresholds(
     the daemon scores them (the autoencoder every ``detector_every``-th window from the first),
     debounced as the Decider debounces, for an equal share of the false-alarm target. The
     checkpoint state's threshold entries."""
+    errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
+    return thresholds_from_scorers(errors, log_probs, maha, norm, normal_flights, cfg)
+
+
+def thresholds_from_scorers(
+    errors: OrtScorer,
+    log_probs: OrtScorer,
+    maha: Mahalanobis,
+    norm: Normaliser,
+    normal_flights: list[FlightData],
+    cfg: TrainConfig,
+) -> dict[str, Any]:
+    """:func:`choose_thresholds` with the networks already as scorers (a checkpoint's, or an
+    exported bundle's files: ``fdid train --thresholds-only BUNDLE``)."""
     d = cfg.decision
     per_flight, hours = threshold_windows(normal_flights, cfg.data, cfg.data.stride)
     flights = [x for x in per_flight if len(x)]
     t0 = time.monotonic()
-    errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
     scores = [maha.score(errors(norm.apply(x[:: d.detector_every]))) for x in flights]
     ev = None
     if d.classifier_trigger:

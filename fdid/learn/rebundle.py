@@ -1,0 +1,127 @@
+"""``fdid train --thresholds-only BUNDLE``: an exported bundle's networks, normalisation,
+Mahalanobis model, namer and gate as they are, with the decision settings of a recipe and every
+trigger's threshold chosen again on the validation and threshold flights the bundle was trained
+on, written as a new bundle.
+
+A checkpoint (``--thresholds-only CKPT``) does the same before export; this is for a bundle whose
+checkpoint is not at hand (a shipped one). The thresholds come from the bundle's own ONNX files
+run as training runs them (:class:`~fdid.learn.infer.OrtScorer`), so they are the numbers the
+checkpoint would give. The recipe's data settings and seed must be the bundle's, and the
+campaigns must give its validation and threshold flights (by count and campaign).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdid.bundle import MANIFEST, load_bundle, sha256_file
+from fdid.dataset import FlightData, split_flights
+from fdid.errors import ConfigError, DataError
+from fdid.learn.config import TrainConfig
+from fdid.learn.infer import OrtScorer
+from fdid.learn.train import thresholds_from_scorers
+
+log = logging.getLogger(__name__)
+TRIGGERS = ("fault_threshold", "slow_threshold", "thrust_threshold")
+
+
+def is_bundle(path: Path) -> bool:
+    return (Path(path) / MANIFEST).is_file()
+
+
+def rethreshold_bundle(
+    src: Path,
+    flights: list[FlightData],
+    cfg: TrainConfig,
+    val_only: list[FlightData],
+    threshold_only: list[FlightData],
+    out: Path,
+    command: str,
+) -> dict[str, Any]:
+    """Write ``out``: the bundle at ``src`` with ``cfg``'s decision settings and its thresholds
+    chosen again; returns the new manifest. ConfigError / DataError when the recipe or the
+    campaigns are not the bundle's."""
+    if Path(out).resolve() == Path(src).resolve():
+        raise ConfigError(f"{out}: write the new bundle to another folder than {src}")
+    b = load_bundle(src)
+    m = json.loads(json.dumps(b.manifest))  # a deep copy
+    inp, tr = m["input"], m.get("training", {})
+    mine = {"channels": list(cfg.data.channels), "rate_hz": cfg.data.rate_hz,
+            "window": cfg.data.window, "stride": cfg.data.stride}  # fmt: skip
+    differ = [k for k, v in mine.items() if inp.get(k) != v]
+    if tr.get("seed") != cfg.seed:
+        differ.append("seed")
+    if differ:
+        raise ConfigError(
+            f"{src}: trained with other {', '.join(differ)} than this recipe's; only the "
+            "decision settings may change when the thresholds alone are chosen again"
+        )
+    _, val_f = split_flights(flights, cfg.data.val_fraction, cfg.seed)
+    val_f = val_f + list(val_only)
+    counts = tr.get("flights", {})
+    campaigns = {f.campaign for f in flights + val_only + threshold_only}
+    if (
+        len(val_f) != counts.get("validation")
+        or len(threshold_only) != counts.get("threshold", 0)
+        or not campaigns <= set(tr.get("data", []))
+    ):
+        raise DataError(
+            f"{src}: these campaigns are not the ones it was trained on (its validation and "
+            "threshold flights differ); give the same --data, --val-data and --threshold-data"
+        )
+    d = b.manifest["detector"]
+    errors = OrtScorer.from_file(src / d["file"], len(d["mahalanobis_mean"]), cfg.threads)
+    c = b.manifest["classifier"]
+    log_probs = OrtScorer.from_file(src / c["file"], len(b.classes), cfg.threads)
+    t = thresholds_from_scorers(
+        errors, log_probs, b.scorer, b.normaliser, val_f + list(threshold_only), cfg
+    )
+    before = {"threshold": b.threshold, **{k: c.get(k) for k in TRIGGERS}}
+    m["decision"] = dict(cfg.decision.__dict__)
+    m["detector"]["threshold"], m["detector"]["threshold_choice"] = (
+        t["threshold"],
+        t["threshold_choice"],
+    )
+    for key in TRIGGERS:
+        c = m["classifier"]
+        c.pop(key, None), c.pop(f"{key}_choice", None)
+        if t[key] is not None or key != "thrust_threshold":
+            c[key], c[f"{key}_choice"] = t[key], t[f"{key}_choice"]
+    if "gate" in m["classifier"]:
+        log.warning("the model gate was chosen for the previous thresholds: run fdid gate again")
+    m["training"]["thresholds_only"] = {"from": str(src), "command": command, "before": before}
+    _write(b.path, m, out)
+    after = {k: t[k] for k in before}
+    log.info("thresholds before %s, now %s", _fmt(before), _fmt(after))
+    return m
+
+
+def _fmt(t: dict[str, Any]) -> str:
+    return ", ".join(f"{k} {v:.3f}" for k, v in t.items() if v is not None)
+
+
+def _write(src: Path, m: dict[str, Any], out: Path) -> None:
+    """The networks copied (each checked against the manifest) and the new manifest, loaded back
+    as the daemon loads it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, digest in m["files"].items():
+        shutil.copyfile(Path(src) / name, out / name)
+        if sha256_file(out / name) != digest:
+            raise DataError(f"{out / name}: the copy differs from the bundle's file")
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(m, indent=1, default=_json) + "\n")
+    tmp.replace(out / MANIFEST)
+    load_bundle(out)
+
+
+def _json(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON: {type(v).__name__}")
