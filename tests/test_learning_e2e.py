@@ -458,3 +458,16 @@ def test_thresholds_only_from_a_bundle_adds_the_thrust_trigger_with_the_same_net
     again = ["--thresholds-only", str(tiny_outputs_bundle)]
     assert main([*base[:-2], "--config", str(wider), "--out", str(tmp_path / "x"), *again]) == 2
     assert main([*base, "--out", str(tiny_outputs_bundle), *again]) == 2
+    # more normal flights may place the thresholds (never seen by the networks); other
+    # validation flights may not
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    more = tmp_path / "more"
+    run_campaign(CampaignSpec(flights=2, seed=4345, duration_s=10.0, kinds=("none",)), more,
+                 workers=1, progress=False)  # fmt: skip
+    wide = tmp_path / "wide"
+    assert main([*base, "--threshold-data", str(more), "--out", str(wide), *again]) == 0
+    w = json.loads((wide / "manifest.json").read_text())
+    assert w["training"]["flights"]["threshold"] == 2
+    assert len(w["training"]["data"]) == len(a["training"]["data"]) + 1
+    assert main([*base, "--val-data", str(more), "--out", str(tmp_path / "y"), *again]) == 2

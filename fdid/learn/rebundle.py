@@ -7,7 +7,8 @@ A checkpoint (``--thresholds-only CKPT``) does the same before export; this is f
 checkpoint is not at hand (a shipped one). The thresholds come from the bundle's own ONNX files
 run as training runs them (:class:`~fdid.learn.infer.OrtScorer`), so they are the numbers the
 checkpoint would give. The recipe's data settings and seed must be the bundle's, and the
-campaigns must give its validation and threshold flights (by count and campaign).
+campaigns must give its validation and threshold flights (by count and campaign); more threshold
+campaigns may be added (normal flights the networks never saw place the thresholds on more hours).
 """
 
 from __future__ import annotations
@@ -65,16 +66,22 @@ def rethreshold_bundle(
     _, val_f = split_flights(flights, cfg.data.val_fraction, cfg.seed)
     val_f = val_f + list(val_only)
     counts = tr.get("flights", {})
-    campaigns = {f.campaign for f in flights + val_only + threshold_only}
-    if (
-        len(val_f) != counts.get("validation")
-        or len(threshold_only) != counts.get("threshold", 0)
-        or not campaigns <= set(tr.get("data", []))
-    ):
+    known = set(tr.get("data", []))
+    trained_on = {f.campaign for f in flights + val_only}
+    if len(val_f) != counts.get("validation") or not trained_on <= known:
         raise DataError(
-            f"{src}: these campaigns are not the ones it was trained on (its validation and "
-            "threshold flights differ); give the same --data, --val-data and --threshold-data"
+            f"{src}: these campaigns are not the ones it was trained on (its validation flights "
+            "differ); give the same --data and --val-data"
         )
+    old_thr = [f for f in threshold_only if f.campaign in known]
+    if len(old_thr) != counts.get("threshold", 0):
+        raise DataError(
+            f"{src}: its threshold flights are not all here ({len(old_thr)} of "
+            f"{counts.get('threshold', 0)}); give its --threshold-data (more campaigns may follow)"
+        )
+    added = sorted({f.campaign for f in threshold_only} - known)
+    if added:
+        log.info("thresholds also on %d flights of %s", len(threshold_only) - len(old_thr), added)
     d = b.manifest["detector"]
     errors = OrtScorer.from_file(src / d["file"], len(d["mahalanobis_mean"]), cfg.threads)
     c = b.manifest["classifier"]
@@ -96,6 +103,8 @@ def rethreshold_bundle(
     if "gate" in m["classifier"]:
         log.warning("the model gate was chosen for the previous thresholds: run fdid gate again")
     m["training"]["thresholds_only"] = {"from": str(src), "command": command, "before": before}
+    m["training"]["data"] = sorted(known | set(added))
+    m["training"]["flights"]["threshold"] = len(threshold_only)
     _write(b.path, m, out)
     after = {k: t[k] for k in before}
     log.info("thresholds before %s, now %s", _fmt(before), _fmt(after))
