@@ -122,9 +122,9 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     streamed: dict[int, float] = {}
     orig = pipe.decider.step
 
-    def spy(t_usec, score, classify, window=None, calm=False, ae_due=False):
+    def spy(t_usec, score, classify, window=None, calm=False, ae_due=False, drop=None):
         streamed[t_usec] = score
-        return orig(t_usec, score, classify, window, calm, ae_due)
+        return orig(t_usec, score, classify, window, calm, ae_due, drop)
 
     pipe.decider.step = spy
     for t, v in zip(series.time_usec, series.values, strict=True):
@@ -238,7 +238,8 @@ def test_training_is_deterministic_for_a_seed_and_threshold_flights_move_only_th
         assert a[f"{key}_choice"]["alarms_at_threshold"] == 0
         assert b[key] >= a[key]
     assert "seed=4343" in b["meta"]["data"]
-    assert a["namer"]["history"] == b["namer"]["history"]
+    untimed = lambda h: [{k: v for k, v in r.items() if k != "seconds"} for r in h]  # noqa: E731
+    assert untimed(a["namer"]["history"]) == untimed(b["namer"]["history"])
 
 
 def test_namer_data_trains_only_the_namer(
