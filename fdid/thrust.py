@@ -83,7 +83,8 @@ class ThrustDrop:
 
 class WindowDrop:
     """The drop of one bundle's windows: its columns and lag found once, then one call per window
-    (the daemon's hot path: a few small numpy operations)."""
+    (the daemon asks it only on calm windows and where the evidence is above ``thrust_evidence``:
+    about 90 µs a window on the 2-core development machine, most of it the median)."""
 
     def __init__(self, cfg: ThrustDrop, channels: list[int], window: int, rate_hz: float) -> None:
         missing = [c for c in (ACCEL_Z, *OUTPUTS) if c not in channels]
