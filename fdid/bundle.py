@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -112,6 +113,23 @@ class Bundle:
     def probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, n_classes) class probabilities."""
         return np.exp(self.log_probabilities(windows))
+
+
+def write_derived_bundle(src: Path, manifest: dict[str, Any], out: Path) -> Bundle:
+    """Write ``out`` (replacing a bundle there): ``src``'s network files copied, each checked
+    against ``manifest``'s sha256, and ``manifest`` beside them (a bundle with other fitted parts or
+    thresholds: ``fdid calibrate``, ``fdid train --thresholds-only BUNDLE``); loaded back as the
+    daemon will load it, since a bundle that does not load is no result."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, digest in manifest["files"].items():
+        shutil.copyfile(Path(src) / name, out / name)
+        if sha256_file(out / name) != digest:
+            raise BundleError(f"{out / name}: the copy differs from {src}'s file")
+    tmp = out / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
+    tmp.replace(out / MANIFEST)
+    return load_bundle(out)
 
 
 def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) -> Bundle:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -67,30 +67,23 @@ class DecisionConfig:
     # a fourth trigger, for a bundle that reads the motor outputs: the window's thrust drop
     # (fdid.thrust: the specific force fallen against the commanded thrust) above a threshold of
     # its own while the classifier's fault evidence is above ``thrust_evidence``, on n of the last
-    # m windows; the drop's settings follow (the training vehicle's thrust curve and rotor lag)
+    # m windows; the drop's settings follow, ``thrust_`` and each of :class:`ThrustDrop`'s (the
+    # training vehicle's thrust curve and rotor lag), its defaults
     thrust_trigger: bool = False
     thrust_evidence: float = 0.0
     thrust_debounce_n: int = 1
     thrust_debounce_m: int = 1
-    thrust_tau_s: float = 0.064
-    thrust_last_rows: int = 2
-    thrust_ref_rows: int = 12
-    thrust_ref_start_row: int = 0
-    thrust_expo: float = 0.65
-    thrust_spin_min: float = 0.05
-    thrust_spin_max: float = 0.95
+    thrust_tau_s: float = ThrustDrop.tau_s
+    thrust_last_rows: int = ThrustDrop.last_rows
+    thrust_ref_rows: int = ThrustDrop.ref_rows
+    thrust_ref_start_row: int = ThrustDrop.ref_start_row
+    thrust_expo: float = ThrustDrop.expo
+    thrust_spin_min: float = ThrustDrop.spin_min
+    thrust_spin_max: float = ThrustDrop.spin_max
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
-        return ThrustDrop(
-            self.thrust_tau_s,
-            self.thrust_last_rows,
-            self.thrust_ref_rows,
-            self.thrust_ref_start_row,
-            self.thrust_expo,
-            self.thrust_spin_min,
-            self.thrust_spin_max,
-        )
+        return ThrustDrop(**{f.name: getattr(self, f"thrust_{f.name}") for f in fields(ThrustDrop)})
 
 
 NORMAL, PENDING, ALERT = "normal", "pending", "alert"

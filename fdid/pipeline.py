@@ -132,17 +132,21 @@ class Pipeline:
         start = self._rows % b.window  # the oldest row of the window
         rows = self._ring[start : start + b.window]
         x = self._normaliser.apply(rows)[None]
-        drops: list[float] = []
+        drop = None  # the thrust drop (fdid.thrust), for a bundle with the thrust trigger
+        if b.thrust_threshold is not None:
+            drops: list[float] = []
 
-        def drop() -> float:  # the thrust drop (fdid.thrust), at most once per window
-            if not drops:
-                drops.append(float(b.drops(rows[None])[0]))
-            return drops[0]
+            def drop_once() -> float:  # at most once per window
+                if not drops:
+                    drops.append(float(b.drops(rows[None])[0]))
+                return drops[0]
+
+            drop = drop_once
 
         # the gate, asked only while the decider heeds it: a calm window runs neither model,
         # unless its thrust drop is above the thrust trigger's threshold
         calm = self.decider.gate_active and bool(b.calm(x)[0])
-        if calm and b.thrust_threshold is not None:
+        if calm and drop is not None:
             calm = drop() <= b.thrust_threshold
         self.stats["calm"] += calm
         due = n % b.decision.detector_every == 0  # anchored to vehicle time, as the windows

@@ -34,7 +34,7 @@ class ThrustDrop:
     last_rows: int = 2
     ref_rows: int = 12
     ref_start_row: int = 0  # the reference: ref_rows from this row (0: the window's first)
-    thrust_expo: float = 0.65  # MOT_THST_EXPO
+    expo: float = 0.65  # MOT_THST_EXPO
     spin_min: float = 0.05  # MOT_SPIN_MIN (the simulated F450's; ArduPilot's default is 0.15)
     spin_max: float = 0.95  # MOT_SPIN_MAX
 
@@ -47,14 +47,14 @@ class ThrustDrop:
                 f"thrust rows: 1 ≤ last, 1 ≤ ref, 0 ≤ ref start, start + ref + last ≤ the window "
                 f"({window})"
             )
-        if not 0.0 <= self.thrust_expo <= 1.0 or not 0.0 <= self.spin_min < self.spin_max <= 1.0:
+        if not 0.0 <= self.expo <= 1.0 or not 0.0 <= self.spin_min < self.spin_max <= 1.0:
             raise ValueError("thrust curve: expo in 0..1 and 0 ≤ spin_min < spin_max ≤ 1")
 
     def thrust(self, commands: np.ndarray) -> np.ndarray:
         """(..., M) commands 0..1 of the PWM range → (...) the summed thrust, in shares of one
         motor's full thrust, by the inverse of ArduPilot's curve."""
         x = np.clip((commands - self.spin_min) / (self.spin_max - self.spin_min), 0.0, 1.0)
-        e = self.thrust_expo
+        e = self.expo
         return ((1.0 - e) * x + e * x * x).sum(axis=-1)
 
     def lag_weights(self, window: int, rate_hz: float) -> np.ndarray:

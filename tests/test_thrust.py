@@ -16,7 +16,7 @@ G = 9.80665
 
 def _actuator(thrust_share: float, d: ThrustDrop) -> float:
     """ArduPilot's thrust → actuator curve (AP_MotorsMulticopter::thrust_to_actuator)."""
-    e = d.thrust_expo
+    e = d.expo
     x = ((e - 1.0) + np.sqrt((1.0 - e) ** 2 + 4.0 * e * thrust_share)) / (2.0 * e)
     return d.spin_min + (d.spin_max - d.spin_min) * x
 

@@ -4,14 +4,12 @@ in place and a ``calibration`` entry naming the base bundle and the flights it w
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 from fdid import __version__
-from fdid.bundle import MANIFEST, Bundle, load_bundle, sha256_file
+from fdid.bundle import MANIFEST, Bundle, sha256_file, write_derived_bundle
 from fdid.calibration.fit import Fit
-from fdid.errors import BundleError
 
 
 def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any]) -> Path:
@@ -41,15 +39,7 @@ def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any])
     m["decision"]["target_false_alarms_per_hour"] = calibration["target_false_alarms_per_hour"]
     m["decision"]["threshold_rule"] = calibration["threshold_rule"]
     m["calibration"] = {**calibration, "fdid_version": __version__}
-    out.mkdir(parents=True, exist_ok=True)
-    for name, digest in m["files"].items():
-        shutil.copyfile(base.path / name, out / name)
-        if sha256_file(out / name) != digest:
-            raise BundleError(f"{out / name}: the copy differs from the base bundle's file")
-    tmp = out / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(m, indent=1) + "\n")
-    tmp.replace(out / MANIFEST)
-    load_bundle(out)  # as the daemon will: a bundle that does not load is no result
+    write_derived_bundle(base.path, m, out)
     return out
 
 

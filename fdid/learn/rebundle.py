@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from fdid.bundle import MANIFEST, load_bundle, sha256_file
+from fdid.bundle import MANIFEST, load_bundle, write_derived_bundle
 from fdid.dataset import FlightData, split_flights
 from fdid.errors import ConfigError, DataError
 from fdid.learn.config import TrainConfig
@@ -95,17 +92,17 @@ def rethreshold_bundle(
         t["threshold"],
         t["threshold_choice"],
     )
+    cl = m["classifier"]
     for key in TRIGGERS:
-        c = m["classifier"]
-        c.pop(key, None), c.pop(f"{key}_choice", None)
-        if t[key] is not None or key != "thrust_threshold":
-            c[key], c[f"{key}_choice"] = t[key], t[f"{key}_choice"]
+        cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
+    if t["thrust_threshold"] is None:  # as export writes it: only for a bundle that has one
+        del cl["thrust_threshold"], cl["thrust_threshold_choice"]
     if "gate" in m["classifier"]:
         log.warning("the model gate was chosen for the previous thresholds: run fdid gate again")
     m["training"]["thresholds_only"] = {"from": str(src), "command": command, "before": before}
     m["training"]["data"] = sorted(known | set(added))
     m["training"]["flights"]["threshold"] = len(threshold_only)
-    _write(b.path, m, out)
+    write_derived_bundle(b.path, m, out)
     after = {k: t[k] for k in before}
     log.info("thresholds before %s, now %s", _fmt(before), _fmt(after))
     return m
@@ -113,24 +110,3 @@ def rethreshold_bundle(
 
 def _fmt(t: dict[str, Any]) -> str:
     return ", ".join(f"{k} {v:.3f}" for k, v in t.items() if v is not None)
-
-
-def _write(src: Path, m: dict[str, Any], out: Path) -> None:
-    """The networks copied (each checked against the manifest) and the new manifest, loaded back
-    as the daemon loads it."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, digest in m["files"].items():
-        shutil.copyfile(Path(src) / name, out / name)
-        if sha256_file(out / name) != digest:
-            raise DataError(f"{out / name}: the copy differs from the bundle's file")
-    tmp = out / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(m, indent=1, default=_json) + "\n")
-    tmp.replace(out / MANIFEST)
-    load_bundle(out)
-
-
-def _json(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(f"not JSON: {type(v).__name__}")
