@@ -40,6 +40,12 @@ FLIGHTS: dict[str, list[str]] = {
         "--mission", "velocity", "--wind", "2", "--outputs", "servo",
     ],
 }  # fmt: skip
+# name → what it was cut from: flights of ArduPilot's own ArduCopter firmware in SITL, recorded by
+# ``python -m fdid.bench.sitl_campaign`` (SERVO_OUTPUT_RAW at 200 Hz beside the IMU, so the
+# outputs bundle decides). SITL is not run again here: ``--cut-sitl FLIGHT.tlog NAME`` cuts a new
+# one from a campaign flight (``CUT_BEFORE_S`` before its onset to ``CUT_AFTER_S`` after).
+SITL_FLIGHTS = ("sitl_m2",)
+CUT_BEFORE_S, CUT_AFTER_S = 8.0, 1.5
 # compared exactly; the float fields to a tolerance (ONNX Runtime on another CPU)
 EXACT_FIELDS = ("time_usec", "wall_time", "event", "kind", "motors", "onset_time_usec", "detail")
 CLOSE_FIELDS = ("score", "threshold", "confidence")
@@ -110,6 +116,64 @@ def record(name: str, folder: Path) -> Path:
     return tlog
 
 
+_IMU_TIME_IDS = (105, 27)  # HIGHRES_IMU, RAW_IMU: their payloads start with a uint64 time_usec
+
+
+def cut_tlog(src: Path, dst: Path, from_usec: int, to_usec: int) -> int:
+    """Write the records of ``src`` from the first IMU frame stamped ``from_usec`` or later up to
+    the last one before ``to_usec`` (vehicle time), with everything between them; return how
+    many records were kept."""
+    import struct
+
+    from fdid.tlog import scan_frames
+
+    data = src.read_bytes()
+    kept: list[bytes] = []
+    started = False
+    for msg_id, start, end in scan_frames(data):
+        if msg_id in _IMU_TIME_IDS:
+            pay = start + (10 if data[start] == 0xFD else 6)
+            (t_usec,) = struct.unpack_from("<Q", data[pay : pay + 8].ljust(8, b"\0"))
+            if t_usec >= to_usec:
+                break
+            started = started or t_usec >= from_usec
+        if started:
+            kept.append(data[start - 8 : end])
+    if not kept:
+        raise ValueError(f"{src}: no IMU frame between {from_usec} and {to_usec} µs")
+    dst.write_bytes(b"".join(kept))
+    return len(kept)
+
+
+def cut_sitl(src: Path, name: str, folder: Path) -> Path:
+    """``name``.tlog and its label, cut from a SITL campaign flight around its onset."""
+    label = json.loads(src.with_suffix(".json").read_text())
+    onset = label["fault"]["onset_time_usec"]
+    if onset is None:
+        raise ValueError(f"{src}: a normal flight has no onset to cut around")
+    tlog = folder / f"{name}.tlog"
+    cut_tlog(src, tlog, onset - int(CUT_BEFORE_S * 1e6), onset + int(CUT_AFTER_S * 1e6))
+    label["cut"] = {
+        "from": f"{src.parent.name}/{src.name}",
+        "before_onset_s": CUT_BEFORE_S,
+        "after_onset_s": CUT_AFTER_S,
+    }
+    tlog.with_suffix(".json").write_text(json.dumps(label, indent=1) + "\n")
+    return tlog
+
+
+def _recorded_with(name: str, label: dict[str, Any], rel_tlog: Path) -> str:
+    if name in FLIGHTS:
+        return "firmware-sim fly " + " ".join(FLIGHTS[name]) + f" --record {rel_tlog}"
+    spec = label.get("simulator", {}).get("spec", {})
+    cut = label.get("cut", {})
+    return (
+        f"python -m fdid.bench.sitl_campaign --seed {label.get('seed')} (flight "
+        f"{spec.get('index')}, {cut.get('from')}), then python -m fdid.bench.golden --cut-sitl "
+        f"FLIGHT.tlog {name}"
+    )
+
+
 def regenerate(name: str, folder: Path, models: Path) -> dict[str, Any]:
     tlog = folder / f"{name}.tlog"
     label = json.loads(tlog.with_suffix(".json").read_text())
@@ -120,7 +184,7 @@ def regenerate(name: str, folder: Path, models: Path) -> dict[str, Any]:
         "format": FORMAT,
         "tlog": tlog.name,
         "tlog_sha256": _sha(tlog),
-        "recorded_with": "firmware-sim fly " + " ".join(FLIGHTS[name]) + f" --record {rel_tlog}",
+        "recorded_with": _recorded_with(name, label, rel_tlog),
         "truth": {k: label["fault"][k] for k in ("kind", "motors", "onset_time_usec")},
         "bundle_sha256": bundle_sha256(models),
         "bundle_trained_with": manifest.get("training", {}).get("command"),
@@ -135,15 +199,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--models", type=Path, help="model bundle (default: the shipped models/)")
     p.add_argument("--dir", type=Path, default=GOLDEN_DIR, help="where the golden files are")
     p.add_argument("--record", action="store_true", help="re-record the tlog(s) first")
+    p.add_argument(
+        "--cut-sitl",
+        nargs=2,
+        metavar=("FLIGHT.tlog", "NAME"),
+        help="cut NAME.tlog from a SITL campaign flight (its label beside it) around its onset",
+    )
     args = p.parse_args(argv)
     models = args.models or REPO / "models"
     if not (models / "manifest.json").is_file():
         print(f"golden: error: no model bundle at {models}", file=sys.stderr)
         return 2
     args.dir.mkdir(parents=True, exist_ok=True)
-    for name in FLIGHTS:
+    if args.cut_sitl:
+        src, name = Path(args.cut_sitl[0]), args.cut_sitl[1]
+        try:
+            cut_sitl(src, name, args.dir)
+        except (OSError, ValueError, KeyError) as e:
+            print(f"golden: error: {e}", file=sys.stderr)
+            return 2
+    sitl = [n for n in SITL_FLIGHTS if (args.dir / f"{n}.tlog").is_file()]
+    for name in SITL_FLIGHTS:
+        if name not in sitl:
+            print(
+                f"golden: {name}.tlog is not in {args.dir} (cut it with --cut-sitl)",
+                file=sys.stderr,
+            )
+    for name in [*FLIGHTS, *sitl]:
         tlog = args.dir / f"{name}.tlog"
-        if args.record or not tlog.is_file():
+        if name in FLIGHTS and (args.record or not tlog.is_file()):
             if not args.record and args.dir == GOLDEN_DIR:
                 print(f"golden: {tlog} is missing: recording it", file=sys.stderr)
             record(name, args.dir)
