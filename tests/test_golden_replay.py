@@ -116,3 +116,31 @@ def test_eval_sees_the_golden_flights_as_replay_does(expected: Path | None, tmp_
     stride_usec = bundle.stride / bundle.rate_hz * 1e6
     for g, w in zip(got, exp["events"], strict=True):
         assert abs(g.time_usec - w["time_usec"]) <= stride_usec
+
+
+def test_cut_tlog_keeps_the_records_between_two_imu_times(tmp_path: Path):
+    """``--cut-sitl``'s cut: every IMU frame kept is within the span, and the records between
+    them (heartbeats, outputs) come along, stamps and all."""
+    import struct
+
+    from fdid.bench.golden import _IMU_TIME_IDS, cut_tlog
+    from fdid.tlog import scan_frames
+
+    src = GOLDEN / "sitl_m2.tlog"
+    if not src.is_file():
+        pytest.skip(f"{src} is not there")
+    onset = json.loads(src.with_suffix(".json").read_text())["fault"]["onset_time_usec"]
+    dst = tmp_path / "cut.tlog"
+    n = cut_tlog(src, dst, onset - 1_000_000, onset)
+    frames = scan_frames(dst.read_bytes())
+    assert len(frames) == n and 0 < dst.stat().st_size < src.stat().st_size
+    data = dst.read_bytes()
+    times = [
+        struct.unpack_from("<Q", data, start + 10)[0]
+        for mid, start, _ in frames
+        if mid in _IMU_TIME_IDS
+    ]
+    assert min(times) >= onset - 1_000_000 and max(times) < onset
+    assert {mid for mid, _, _ in frames} - set(_IMU_TIME_IDS)  # not the IMU alone
+    with pytest.raises(ValueError, match="no IMU frame"):
+        cut_tlog(src, tmp_path / "none.tlog", 0, 1000)
