@@ -20,3 +20,15 @@ def test_flights_are_drawn_from_the_seed_and_cover_every_kind():
         assert all(1 <= m <= 4 for m in s.motors) and len(set(s.motors)) == len(s.motors)
         assert 0 <= s.wind_ms <= 6 and (s.kind != "partial" or 0.2 <= s.thrust_factor <= 0.8)
         assert s.hover_s >= (90 if s.kind == "none" else 4)
+
+
+def test_a_campaign_of_some_kinds_takes_the_seeds_draws_of_those_kinds():
+    from fdid.bench.sitl_campaign import drawn, main
+
+    normal = drawn(12, 5100, {"none"})
+    assert len(normal) == 12 and {s.kind for s in normal} == {"none"}
+    assert normal == [draw(s.index, 5100) for s in normal]  # the same flight as unfiltered
+    assert [s.index for s in drawn(12, 5100, {"none", "prop_loss", "partial"})] == list(range(12))
+    assert (
+        main(["--flights", "1", "--out", "/nonexistent/x", "--seed", "1", "--kinds", "wrong"]) == 2
+    )

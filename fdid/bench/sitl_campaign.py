@@ -70,6 +70,22 @@ def draw(index: int, seed: int) -> FlightSpec:
     return FlightSpec(index, "prop_loss", m, 0.0, rng.uniform(4, 8), wind, turb, seed)
 
 
+KINDS = ("none", "prop_loss", "partial")
+
+
+def drawn(flights: int, seed: int, kinds: set[str]) -> list[FlightSpec]:
+    """The first ``flights`` draws of the seed whose kind is in ``kinds`` (their indices as in
+    the whole campaign, so a flight is the same whatever the filter)."""
+    out: list[FlightSpec] = []
+    index = 0
+    while len(out) < flights:
+        spec = draw(index, seed)
+        if spec.kind in kinds:
+            out.append(spec)
+        index += 1
+    return out
+
+
 def fly_one(sitl_dir: Path, spec: FlightSpec, out: Path, speedup: int, instance: int) -> None:
     """Fly ``spec`` and write ``out/flight_NNNNN.tlog`` and its label."""
     name = out / f"flight_{spec.index:05d}"
@@ -174,20 +190,38 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--workers", type=int, default=2, help="SITL instances at once (default 2)")
     p.add_argument("--speedup", type=int, default=4, help="SITL --speedup (default 4)")
+    p.add_argument(
+        "--kinds",
+        default=",".join(KINDS),
+        help="flights of these kinds only, comma-separated (none, prop_loss, partial; default "
+        "all): the campaign's first FLIGHTS draws of them, as drawn for the seed",
+    )
+    p.add_argument(
+        "--first-instance",
+        type=int,
+        default=0,
+        help="SITL -I of the first worker (default 0): another campaign at once needs its own",
+    )
     args = p.parse_args(argv)
+    kinds = {k.strip() for k in args.kinds.split(",") if k.strip()}
+    if not kinds or kinds - set(KINDS):
+        print(f"--kinds: choose from {', '.join(KINDS)}", file=sys.stderr)
+        return 2
     logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
     sitl_dir = find_sitl()
     if sitl_dir is None:
         print("no ArduCopter SITL binary (../shared/tools/ardupilot-sitl)", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "campaign.json").write_text(json.dumps({"spec": {
-        "seed": args.seed, "flights": args.flights, "simulator": "ArduCopter SITL"}}))  # fmt: skip
-    todo = [draw(k, args.seed) for k in range(args.flights)]
+    spec = {"seed": args.seed, "flights": args.flights, "simulator": "ArduCopter SITL"}
+    if kinds != set(KINDS):
+        spec["kinds"] = sorted(kinds)
+    (args.out / "campaign.json").write_text(json.dumps({"spec": spec}))
+    todo = drawn(args.flights, args.seed, kinds)
     todo = [s for s in todo if not (args.out / f"flight_{s.index:05d}.json").is_file()]
     jobs = [(str(sitl_dir), s, str(args.out), args.speedup) for s in todo]
     failed = 0
-    counter = multiprocessing.Value("i", 0)
+    counter = multiprocessing.Value("i", args.first_instance)
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(counter,)) as pool:
         for k, err in enumerate(pool.map(_job, jobs), 1):
             if err:
