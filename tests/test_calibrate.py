@@ -390,3 +390,46 @@ def test_calibrate_from_px4_and_ardupilot_logs(vehicle_flights, tmp_path, suffix
     report = json.loads((out / "report.json").read_text())
     assert sum(f["used"] for f in report["flights"]) == 5
     assert [b["bundle"] for b in report["bundles"]] == ["IMU-only", "motor-outputs"]
+
+
+def test_below_base_takes_the_vehicles_thresholds_but_keeps_the_classifier_sure():
+    """``--below-base``: a vehicle calmer than the base's training flight gets thresholds from
+    its own flights alone, even under the base's; the classifier's triggers never under
+    ``MIN_EVIDENCE`` (90 % sure of a fault), however calm the flights."""
+    from fdid.calibration import fit as cf
+
+    b = _fake_bundle()
+    flights = [_noisy_flight(f"n{k}", k) for k in range(5)]
+    runs = cf.score_runs(b, b.normaliser, [cf.flight_runs(b, f) for f in flights])
+    floored = cf.fit_parts(b, b.normaliser, runs, 0.05, "empirical")
+    free = cf.fit_parts(b, b.normaliser, runs, 0.05, "empirical", below_base=True)
+    # the fake's normal evidence is about -8: the base's 4.0 and 3.0 hold it, MIN_EVIDENCE too
+    assert floored.thresholds["fault_threshold"] == b.fault_threshold
+    assert free.thresholds["fault_threshold"] == pytest.approx(cf.MIN_EVIDENCE)
+    assert free.thresholds["slow_threshold"] == pytest.approx(cf.MIN_EVIDENCE)
+    assert cf.MIN_EVIDENCE < b.fault_threshold
+    # the detector's: the highest debounced peak of the flights, floored or not by the base's
+    det = free.thresholds["threshold_choice"]
+    assert free.thresholds["threshold"] == det["empirical"]
+    assert floored.thresholds["threshold"] == max(det["empirical"], b.threshold)
+    # and the held-out estimate is made the same way
+    held = cf.leave_one_out(b, runs, b.normaliser, 0.05, "empirical", below_base=True)
+    assert len(held) == 5 and not any(h.fault_like for h in held)
+
+
+@pytest.mark.slow
+def test_below_base_is_said_in_the_manifest_and_the_report(vehicle_flights, tmp_path, capsys):
+    from fdid.cli import main
+
+    out = tmp_path / "bundle"
+    rc = main(["calibrate", "--models", str(MODELS), "--logs", str(vehicle_flights),
+               "--out", str(out), "--below-base"])  # fmt: skip
+    assert rc == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["calibration"]["thresholds_below_base"] is True
+    assert json.loads((out / "report.json").read_text())["thresholds_below_base"] is True
+    assert "the vehicle's alone (--below-base)" in capsys.readouterr().out
+    from fdid.calibration.fit import MIN_EVIDENCE
+
+    for key in ("fault_threshold", "slow_threshold"):
+        assert m["classifier"][key] >= MIN_EVIDENCE - 1e-9

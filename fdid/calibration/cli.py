@@ -68,6 +68,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "which is far less sensitive (on a simulated 14-inch quad it slowed detection from 57 "
         "to 400 ms)",
     )
+    p.add_argument(
+        "--below-base",
+        action="store_true",
+        help="let the thresholds fall below the base bundle's where this vehicle's normal "
+        "flight is calmer than the base's training flight: faster detection, but only as safe "
+        "as the flights given are hard (fly the hardest manoeuvres the vehicle will ever do); "
+        "the held-out false-alarm rate in the report says how safe. Default: never below the "
+        "base's",
+    )
     p.add_argument("--source", default=None, help="IMU source (default: the bundle's)")
 
 
@@ -102,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         "command": getattr(args, "command_line", ""),
         "target_false_alarms_per_hour": target,
         "threshold_rule": rule,
+        "thresholds_below_base": bool(args.below_base),
         "bundles": [],
         "warnings": [],
     }
@@ -118,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
                     "calibrated, and the daemon will run the IMU-only one on this vehicle"
                 )
                 continue
-        section, fit_checks = _calibrate(bundle, label, use, dest, target, rule, report)
+        section, fit_checks = _calibrate(
+            bundle, label, use, dest, target, rule, report, args.below_base
+        )
         for name, why in fit_checks.items():
             c = next((c for c in checks if c.name == name), None)
             if c is not None:
@@ -142,7 +154,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict, dict[str, str]]:
+def _calibrate(
+    bundle, label, flights, dest, target, rule, report, below_base=False
+) -> tuple[dict, dict[str, str]]:
     """Fit one bundle; flights that look like a fault when held out are left out once, and the
     fit done again without them. Returns its report section and those flights' reasons."""
     from fdid.calibration import fit as cf
@@ -173,7 +187,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        cands = cf.candidates(bundle, runs, target, rule, _progress(label))
+        cands = cf.candidates(bundle, runs, target, rule, _progress(label), below_base)
         chosen = cf.best(cands)
         norm, runs, held = chosen.norm, chosen.runs, chosen.held
         log.info(
@@ -201,7 +215,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
             break
         left.update(bad)
         flights = [r.flight for r in runs if r.name not in bad]
-    fit = cf.fit_parts(bundle, norm, runs, target, rule)
+    fit = cf.fit_parts(bundle, norm, runs, target, rule, below_base)
     calibration = {
         "base": base_entry(bundle, str(bundle.path)),
         "flights": [
@@ -213,6 +227,7 @@ def _calibrate(bundle, label, flights, dest, target, rule, report) -> tuple[dict
         "normalisation_candidates": {c.name: c.summary() for c in cands},
         "target_false_alarms_per_hour": target,
         "threshold_rule": rule,
+        "thresholds_below_base": below_base,
         "command": report["command"],
     }
     write_bundle(bundle, fit, dest, calibration)

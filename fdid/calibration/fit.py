@@ -4,8 +4,9 @@ estimate of its false-alarm rate.
 Fitted per vehicle (the networks are the base bundle's): the per-channel normalisation (so the
 vehicle's normal flight reaches the networks as the base's training flight did), the detector's
 Mahalanobis model of the autoencoder's errors, each trigger's threshold (chosen as training
-chooses them, never below the base bundle's) and the model gate's scales (the base's level times
-each gate feature's percentile over the vehicle's normal windows).
+chooses them, never below the base bundle's; with ``below_base``, never below ``MIN_EVIDENCE``)
+and the model gate's scales (the base's level times each gate feature's percentile over the
+vehicle's normal windows).
 
 Shapes: a flight's windows are (N, window, C); a *run* indexes those of one airborne span.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -35,6 +37,9 @@ log = logging.getLogger(__name__)
 BATCH = 256  # windows per network call: ONNX Runtime's arena grows with it
 GATE_EVERY = 4  # every 4th normal window is enough for the gate's percentiles
 FAULT_LIKE_S = 1.0  # a held-out flight above a threshold this long looks like a fault
+# --below-base: the classifier's triggers still need it 90 % sure of a fault in a window
+# (fault evidence log(0.9 / 0.1)), whatever calm flight the vehicle's own windows show
+MIN_EVIDENCE = math.log(0.9 / 0.1)
 
 
 @dataclass
@@ -104,10 +109,12 @@ def fit_parts(
     flights: list[FlightRuns],
     target_per_hour: float,
     rule: str,
+    below_base: bool = False,
 ) -> Fit:
     """Mahalanobis, thresholds and gate from scored flights (:func:`score_runs`): the
     detector's turns are every ``detector_every``-th window of a run from its first, as
-    training chooses thresholds; the classifier's evidence is every window's."""
+    training chooses thresholds; the classifier's evidence is every window's. The thresholds
+    are never below the base bundle's unless ``below_base``."""
     every = bundle.decision.detector_every
     turns = [f.errors[r[::every]] for f in flights for r in f.runs]  # type: ignore[index]
     scorer = Mahalanobis().fit(np.concatenate(turns))
@@ -130,6 +137,8 @@ def fit_parts(
     if bundle.thrust_threshold is not None:
         floors["thrust_threshold"] = bundle.thrust_threshold
         drops = [f.drops[r] for f in flights for r in f.runs]  # type: ignore[index]
+    if below_base:  # the vehicle's alone, but never a trigger on a classifier that doubts it
+        floors = {k: MIN_EVIDENCE for k in ("fault_threshold", "slow_threshold") if k in floors}
     thresholds = choose_trigger_thresholds(
         scores, evidence, hours, decision, rule, floors, drops=drops
     )
@@ -177,6 +186,7 @@ def leave_one_out(
     target_per_hour: float,
     rule: str,
     progress: Callable[[int, int], None] | None = None,
+    below_base: bool = False,
 ) -> list[HeldOut]:
     """Each flight run as the daemon would run it (:func:`evaluate_flight`) by the bundle whose
     Mahalanobis model, thresholds and gate were fitted on the other flights (the normalisation,
@@ -184,7 +194,8 @@ def leave_one_out(
     out = []
     for k, fr in enumerate(runs):
         others = [r for j, r in enumerate(runs) if j != k]
-        b = calibrated(bundle, fit_parts(bundle, norm, others, target_per_hour, rule))
+        fit = fit_parts(bundle, norm, others, target_per_hour, rule, below_base)
+        b = calibrated(bundle, fit)
         o = evaluate_flight(b, fr.flight, networks=(fr.errors, fr.logp))  # type: ignore[arg-type]
         out.append(_held_out(b, fr, o))
         if progress is not None:
@@ -265,6 +276,7 @@ def candidates(
     target_per_hour: float,
     rule: str,
     progress: Callable[[int, int], None] | None = None,
+    below_base: bool = False,
 ) -> list[Candidate]:
     """Both normalisations, each held out flight by flight. The vehicle's own brings a
     vehicle's normal flight to where the base's training flight was (motor commands above all:
@@ -274,7 +286,7 @@ def candidates(
     out = []
     for name, norm in (("vehicle", fit_normaliser(runs)), ("base", bundle.normaliser)):
         scored = score_runs(bundle, norm, runs)
-        held = leave_one_out(bundle, scored, norm, target_per_hour, rule, progress)
+        held = leave_one_out(bundle, scored, norm, target_per_hour, rule, progress, below_base)
         out.append(Candidate(name, norm, scored, held))
     return out
 

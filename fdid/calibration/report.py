@@ -136,7 +136,12 @@ def text(report: dict[str, Any]) -> str:
             for n, v in b["thresholds"].items()
             if v["base"] is not None
         )
-        lines.append(f"  thresholds: {th}")
+        floor = (
+            "the vehicle's alone (--below-base)"
+            if report.get("thresholds_below_base")
+            else "never below the base's"
+        )
+        lines.append(f"  thresholds ({floor}): {th}")
         if b["gate_calm_share"] is not None:
             lines.append(f"  model gate: calm on {100 * b['gate_calm_share']:.0f} % of them")
         loo = b["leave_one_out"]
