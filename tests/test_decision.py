@@ -339,3 +339,28 @@ def test_a_namer_names_a_partial_loss_from_the_span_once():
     # the motors it names must be partial-loss classes
     with pytest.raises(ValueError, match="namer"):
         Decider(THR, DEFAULT_CLASSES, CFG, 9.0, 5.0, namer=namer, namer_motors=(1, 5))
+
+
+@pytest.mark.parametrize(
+    ("later", "keep", "revised"),
+    [
+        ("M3+4", False, (3, 4)),  # today's default: the latest windows win
+        ("M3+4", True, None),  # kept: M1+2's motors would be dropped
+        ("M1+2+3", True, (1, 2, 3)),  # more motors lost: revised
+        ("P1", True, None),  # a full loss does not become a partial one
+    ],
+)
+def test_a_revision_keeps_the_motors_already_named_lost_when_asked(later, keep, revised):
+    """``revise_keeps_motors``: a propeller does not come back, so a full loss already named is
+    revised only to a full loss of the same motors and more."""
+    k = 30
+    trig = k + 1
+    clf = Classifier(lambda i: _probs("M1+2", 0.95) if i <= trig + 1 else _probs(later, 0.99))
+    cfg = DecisionConfig(**{**CFG.__dict__, "revise_keeps_motors": keep})
+    _, events = _run(_scores(150, range(k, 150)), clf, cfg)
+    faults = [e for _, e in events if e.event == "fault"]
+    assert faults[0].motors == (1, 2)
+    if revised is None:
+        assert len(faults) == 1
+    else:
+        assert len(faults) == 2 and faults[1].motors == revised
