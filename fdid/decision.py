@@ -60,9 +60,9 @@ class DecisionConfig:
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
     identify_horizon_s: float = 0.5  # identification may be revised this long after the trigger
     identify_windows: int = 5  # identification: mean class probabilities of the latest windows
-    # a revision never drops a motor already named lost (a propeller does not come back): a full
-    # loss is revised only to a full loss of the same motors and more (ArduCopter SITL: a
-    # tumbling vehicle's windows revised M1+2 to M3+4 at +480 ms)
+    # a revision never moves to motors not named before (a propeller does not come back): a full
+    # loss is revised only to a full loss of the same motors and more, or to a partial loss of
+    # one of them (ArduCopter SITL: a tumbling vehicle's windows revised M1+2 to M3+4 at +480 ms)
     revise_keeps_motors: bool = False
     # a partial loss's motor: from the classifier's first windows of the evidence run that led to
     # the trigger, this long (its later windows drift to other motors); 0: as any other class
@@ -272,15 +272,15 @@ class Decider:
         return events
 
     def _drops_named_motor(self, cls: FaultClass) -> bool:
-        """``cls`` would revise a full loss already named to one without all of its motors,
-        and the decision keeps them (``revise_keeps_motors``)."""
+        """``cls`` would revise a full loss already named to one without all of its motors, or
+        to a partial loss of another motor, and the decision keeps them
+        (``revise_keeps_motors``)."""
         named = self._named
-        return (
-            self.cfg.revise_keeps_motors
-            and named is not None
-            and named.kind == "prop_loss"
-            and not set(named.motors) <= set(cls.motors if cls.kind == "prop_loss" else ())
-        )
+        if not self.cfg.revise_keeps_motors or named is None or named.kind != "prop_loss":
+            return False
+        if cls.kind == "partial":
+            return not set(cls.motors) <= set(named.motors)
+        return not set(named.motors) <= set(cls.motors)
 
     def _partial_motor(self, now_usec: int) -> FaultClass | None:
         """The partial-loss class most likely over the first ``partial_span_s`` of the evidence

@@ -347,12 +347,13 @@ def test_a_namer_names_a_partial_loss_from_the_span_once():
         ("M3+4", False, (3, 4)),  # today's default: the latest windows win
         ("M3+4", True, None),  # kept: M1+2's motors would be dropped
         ("M1+2+3", True, (1, 2, 3)),  # more motors lost: revised
-        ("P1", True, None),  # a full loss does not become a partial one
+        ("P1", True, (1,)),  # a partial loss of a motor named: revised
+        ("P3", True, None),  # of another motor: kept
     ],
 )
 def test_a_revision_keeps_the_motors_already_named_lost_when_asked(later, keep, revised):
     """``revise_keeps_motors``: a propeller does not come back, so a full loss already named is
-    revised only to a full loss of the same motors and more."""
+    revised only to a full loss of the same motors and more, or to a partial loss of one."""
     k = 30
     trig = k + 1
     clf = Classifier(lambda i: _probs("M1+2", 0.95) if i <= trig + 1 else _probs(later, 0.99))
