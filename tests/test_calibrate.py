@@ -407,7 +407,7 @@ def test_below_base_takes_the_vehicles_thresholds_but_keeps_the_classifier_sure(
     assert floored.thresholds["fault_threshold"] == b.fault_threshold
     assert free.thresholds["fault_threshold"] == pytest.approx(cf.MIN_EVIDENCE)
     assert free.thresholds["slow_threshold"] == pytest.approx(cf.MIN_EVIDENCE)
-    assert cf.MIN_EVIDENCE < b.fault_threshold
+    assert b.fault_threshold > cf.MIN_EVIDENCE
     # the detector's: the highest debounced peak of the flights, floored or not by the base's
     det = free.thresholds["threshold_choice"]
     assert free.thresholds["threshold"] == det["empirical"]

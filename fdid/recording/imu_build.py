@@ -50,17 +50,19 @@ def series(
     gyro_rads: np.ndarray,
     mag_gauss: np.ndarray | None = None,
 ) -> ImuSeries:
-    """An :class:`ImuSeries` in time order (stable), rows the daemon would reject (not finite,
-    beyond ±16 g, ±2000 °/s, 8 gauss: :func:`fdid.imu.decode_imu`'s limits, or a negative time)
-    dropped and counted."""
-    mag = np.zeros_like(accel_mss) if mag_gauss is None else mag_gauss
+    """An :class:`ImuSeries` in time order (stable), rows the daemon would reject (accelerometer
+    or gyroscope not finite or beyond ±16 g, ±2000 °/s: :func:`fdid.imu.decode_imu`'s limits, or
+    a negative time) dropped and counted. The magnetometer, which no model reads, never rejects
+    a row (as in the daemon): one that is not finite or beyond 8 gauss is carried as zeros."""
+    mag = np.zeros_like(accel_mss) if mag_gauss is None else np.array(mag_gauss, np.float64)
+    with np.errstate(invalid="ignore"):
+        mag[~np.all(np.isfinite(mag) & (np.abs(mag) <= MAX_MAG_GAUSS), axis=1)] = 0.0
     values = np.concatenate([accel_mss, gyro_rads, mag], axis=1).astype(np.float64)
     t = np.asarray(time_usec, np.int64)
     ok = np.all(np.isfinite(values), axis=1) & (t >= 0)
     with np.errstate(invalid="ignore"):
         ok &= np.all(np.abs(values[:, 0:3]) <= MAX_ACCEL_MSS, axis=1)
         ok &= np.all(np.abs(values[:, 3:6]) <= MAX_GYRO_RADS, axis=1)
-        ok &= np.all(np.abs(values[:, 6:9]) <= MAX_MAG_GAUSS, axis=1)
     t, values = t[ok], values[ok]
     order = np.argsort(t, kind="stable")
     return ImuSeries(name, t[order], values[order], 1, int(np.sum(~ok)))

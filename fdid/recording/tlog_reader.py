@@ -13,7 +13,7 @@ import numpy as np
 from fdid import mav
 from fdid.airborne import spans_of_frames
 from fdid.errors import DataError
-from fdid.imu import IMU_MSG_IDS, IMU_SOURCES
+from fdid.imu import GROUPS, IMU_MSG_IDS, IMU_SOURCES
 from fdid.recording.model import Attitude, MotorOutputs, Recording, rate_of
 from fdid.recording.spans import spans_of_changes
 from fdid.tlog import best_imu_source, imu_of_frames, read_frames
@@ -23,6 +23,9 @@ HEARTBEAT, SERVO_OUTPUT_RAW, ATTITUDE, STATUSTEXT, EXTENDED_SYS_STATE = 0, 36, 3
 _DETAIL_IDS = (HEARTBEAT, SERVO_OUTPUT_RAW, ATTITUDE, STATUSTEXT, EXTENDED_SYS_STATE)
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 AIRBORNE_LANDED_STATES = (2, 3, 4)  # as fdid.daemon.vehicle's
+# the sensors the models read (accelerometer, gyroscope): a field of another one never rejects a
+# sample (ArduPilot's HIGHRES_IMU carries a magnetic field the plausibility check refuses)
+MODEL_CHANNELS = (*GROUPS[0][1], *GROUPS[1][1])
 
 
 def read_tlog(path: str | Path, details: bool = True) -> Recording:
@@ -44,7 +47,7 @@ def read_tlog(path: str | Path, details: bool = True) -> Recording:
         autopilot="unknown",
         sources=sources,
         preferred=best_imu_source(frames),
-        load_imu=lambda s: imu_of_frames(data, frames, s, p),
+        load_imu=lambda s: imu_of_frames(data, frames, s, p, MODEL_CHANNELS),
         load_gate=lambda s: spans_of_frames(data, frames, s),
     )
     if details and rec.preferred is not None:
