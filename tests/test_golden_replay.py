@@ -123,7 +123,7 @@ def test_cut_tlog_keeps_the_records_between_two_imu_times(tmp_path: Path):
     them (heartbeats, outputs) come along, stamps and all."""
     import struct
 
-    from fdid.bench.golden import _IMU_TIME_IDS, cut_tlog
+    from fdid.bench.golden import _imu_time_ids, cut_tlog
     from fdid.tlog import scan_frames
 
     src = GOLDEN / "sitl_m2.tlog"
@@ -138,9 +138,9 @@ def test_cut_tlog_keeps_the_records_between_two_imu_times(tmp_path: Path):
     times = [
         struct.unpack_from("<Q", data, start + 10)[0]
         for mid, start, _ in frames
-        if mid in _IMU_TIME_IDS
+        if mid in _imu_time_ids()
     ]
     assert min(times) >= onset - 1_000_000 and max(times) < onset
-    assert {mid for mid, _, _ in frames} - set(_IMU_TIME_IDS)  # not the IMU alone
+    assert {mid for mid, _, _ in frames} - set(_imu_time_ids())  # not the IMU alone
     with pytest.raises(ValueError, match="no IMU frame"):
         cut_tlog(src, tmp_path / "none.tlog", 0, 1000)

@@ -116,7 +116,11 @@ def record(name: str, folder: Path) -> Path:
     return tlog
 
 
-_IMU_TIME_IDS = (105, 27)  # HIGHRES_IMU, RAW_IMU: their payloads start with a uint64 time_usec
+def _imu_time_ids() -> tuple[int, ...]:
+    """HIGHRES_IMU and RAW_IMU: their payloads start with a uint64 ``time_usec``."""
+    from fdid.imu import IMU_MSG_IDS
+
+    return (IMU_MSG_IDS["HIGHRES_IMU"], IMU_MSG_IDS["RAW_IMU"])
 
 
 def cut_tlog(src: Path, dst: Path, from_usec: int, to_usec: int) -> int:
@@ -128,10 +132,11 @@ def cut_tlog(src: Path, dst: Path, from_usec: int, to_usec: int) -> int:
     from fdid.tlog import scan_frames
 
     data = src.read_bytes()
+    imu_ids = _imu_time_ids()
     kept: list[bytes] = []
     started = False
     for msg_id, start, end in scan_frames(data):
-        if msg_id in _IMU_TIME_IDS:
+        if msg_id in imu_ids:
             pay = start + (10 if data[start] == 0xFD else 6)
             (t_usec,) = struct.unpack_from("<Q", data[pay : pay + 8].ljust(8, b"\0"))
             if t_usec >= to_usec:
@@ -218,15 +223,11 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError, KeyError) as e:
             print(f"golden: error: {e}", file=sys.stderr)
             return 2
-    sitl = [n for n in SITL_FLIGHTS if (args.dir / f"{n}.tlog").is_file()]
-    for name in SITL_FLIGHTS:
-        if name not in sitl:
-            print(
-                f"golden: {name}.tlog is not in {args.dir} (cut it with --cut-sitl)",
-                file=sys.stderr,
-            )
-    for name in [*FLIGHTS, *sitl]:
+    for name in [*FLIGHTS, *SITL_FLIGHTS]:
         tlog = args.dir / f"{name}.tlog"
+        if name in SITL_FLIGHTS and not tlog.is_file():
+            print(f"golden: {tlog} is missing (cut it with --cut-sitl)", file=sys.stderr)
+            continue
         if name in FLIGHTS and (args.record or not tlog.is_file()):
             if not args.record and args.dir == GOLDEN_DIR:
                 print(f"golden: {tlog} is missing: recording it", file=sys.stderr)
