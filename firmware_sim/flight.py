@@ -33,6 +33,7 @@ from firmware_sim.vehicle import Vehicle, resolve_vehicle
 
 GRAVITY_MSS = 9.80665
 IMU_HZ_RANGE = (25.0, 1000.0)
+MAX_DURATION_S = 4 * 3600.0  # the daemon's soak tests fly an hour and more
 SETTLE_S = 3.0  # hover/tracking statistics start after this much flight
 POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset ...
 POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
@@ -65,8 +66,8 @@ class FlightConfig:
         lo, hi = IMU_HZ_RANGE
         if self.imu_hz is not None and not lo <= self.imu_hz <= hi:
             raise ConfigError(f"IMU rate {self.imu_hz:g} Hz: expected {lo:g}..{hi:g}")
-        if not 0.5 <= self.duration_s <= 3600.0:
-            raise ConfigError(f"duration {self.duration_s:g} s: expected 0.5..3600")
+        if not 0.5 <= self.duration_s <= MAX_DURATION_S:
+            raise ConfigError(f"duration {self.duration_s:g} s: expected 0.5..{MAX_DURATION_S:g}")
         if self.wind_ms is not None and not 0.0 <= self.wind_ms <= 20.0:
             raise ConfigError(f"wind {self.wind_ms:g} m/s: expected 0..20")
         onset = self.fault.onset_s

@@ -218,3 +218,15 @@ def test_two_rows_end_to_end(tmp_path: Path):
     misses = [m for m in cr.verdict(signed, ref.delay_ms) if not m.startswith("late")]
     assert misses == [], signed
     assert signed.delay_ms is not None and signed.delay_ms < ref.delay_ms + 150.0, signed
+
+
+
+def test_soak_that_streams_nothing_is_an_error(tmp_path: Path):
+    """A soak whose vehicle cannot fly (here: longer than the simulator flies) is a ChainError
+    saying why, never a report of a daemon that was alive with nothing to read."""
+    from fdid.bench import chaos
+    from fdid.bench.loopback import ChainError
+    from firmware_sim.flight import MAX_DURATION_S
+
+    with pytest.raises(ChainError, match="vehicle exited.*duration"):
+        chaos.soak(_models(), tmp_path, MAX_DURATION_S + 10.0)

@@ -77,6 +77,7 @@ def soak(models: Path, work: Path, seconds: float, imu_hz: float = 1000.0) -> di
     each, 10 s of clean stream between): the daemon's RSS and open fds sampled every 10 s."""
     from fdid.bench.chaos_relay import Relay
     from fdid.bench.loopback import (
+        ChainError,
         Daemon,
         FlightSpec,
         Vehicle,
@@ -109,6 +110,8 @@ def soak(models: Path, work: Path, seconds: float, imu_hz: float = 1000.0) -> di
             samples.append({"t_s": round(time.monotonic() - t0, 1), "rss_mb": round(m["VmRSS"], 2),
                             "fds": fds, "flight_s": round(relay.t_s, 1)})  # fmt: skip
         alive = daemon.proc.poll() is None
+        if vehicle.proc.poll() is not None:
+            vehicle.wait(1.0)  # a ChainError saying why, where the vehicle failed
     finally:
         if vehicle is not None:
             vehicle.stop()
@@ -116,6 +119,10 @@ def soak(models: Path, work: Path, seconds: float, imu_hz: float = 1000.0) -> di
         if relay is not None:
             relay.close()
         listener.close()
+    flown = relay.t_s if relay is not None else 0.0
+    if flown < 0.95 * seconds:
+        raise ChainError(f"soak: {flown:.0f} s of the {seconds:g} streamed (fdid run "
+                         f"{'alive' if alive else f'exited with status {rc}'})")
     warm = [s for s in samples if s["t_s"] >= 60.0] or samples
     alerts = alerts_of(listener.received)
     said: dict[str, int] = {}
@@ -124,6 +131,7 @@ def soak(models: Path, work: Path, seconds: float, imu_hz: float = 1000.0) -> di
             said[cr._key(e)] = said.get(cr._key(e), 0) + 1
     return {
         "seconds": seconds,
+        "flight_s": round(flown, 1),
         "imu_hz": imu_hz,
         "alive": alive,
         "exit": rc,
@@ -153,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep", type=Path, metavar="DIR", help="keep every row's logs here")
     args = p.parse_args(argv)
 
-    from fdid.bench.loopback import interruptible
+    from fdid.bench.loopback import ChainError, interruptible
     from firmware_sim.demo import check_models, default_models
 
     models = Path(args.models) if args.models else default_models()
@@ -206,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("chaos: interrupted", file=sys.stderr)
         return 130
+    except ChainError as e:
+        print(f"chaos: error: {e}", file=sys.stderr)
+        return 1
     finally:
         if tmp is not None:
             tmp.cleanup()
