@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("fdid.daemon.cli_replay", "run the daemon's pipeline over a .tlog, .bin or .ulg"),
     "train": ("fdid.learn.cli_train", "train the detector and the classifier on campaigns"),
     "export": ("fdid.learn.cli_export", "export a trained checkpoint as an ONNX model bundle"),
+    "average": (
+        "fdid.learn.cli_average",
+        "average several bundles' classifiers in one bundle (thresholds chosen again after)",
+    ),
     "eval": ("fdid.evaluation.cli_eval", "evaluate a model bundle (and baselines) on a campaign"),
     "signing": (
         "fdid.daemon.cli_signing",

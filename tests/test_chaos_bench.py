@@ -228,5 +228,5 @@ def test_soak_that_streams_nothing_is_an_error(tmp_path: Path):
     from fdid.bench.loopback import ChainError
     from firmware_sim.flight import MAX_DURATION_S
 
-    with pytest.raises(ChainError, match="vehicle exited.*duration"):
+    with pytest.raises(ChainError, match=r"vehicle exited.*duration"):
         chaos.soak(_models(), tmp_path, MAX_DURATION_S + 10.0)

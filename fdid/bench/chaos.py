@@ -121,8 +121,10 @@ def soak(models: Path, work: Path, seconds: float, imu_hz: float = 1000.0) -> di
         listener.close()
     flown = relay.t_s if relay is not None else 0.0
     if flown < 0.95 * seconds:
-        raise ChainError(f"soak: {flown:.0f} s of the {seconds:g} streamed (fdid run "
-                         f"{'alive' if alive else f'exited with status {rc}'})")
+        raise ChainError(
+            f"soak: {flown:.0f} s of the {seconds:g} streamed (fdid run "
+            f"{'alive' if alive else f'exited with status {rc}'})"
+        )
     warm = [s for s in samples if s["t_s"] >= 60.0] or samples
     alerts = alerts_of(listener.received)
     said: dict[str, int] = {}

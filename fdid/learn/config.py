@@ -79,7 +79,11 @@ class NamerConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    seed: int = 0
+    seed: int = 0  # the flights' split, the windows drawn, and (unless torch_seed) the networks
+    # the networks' initialisation, dropout and batch order alone (None: seed): a second
+    # classifier on the same split and normalisation, to average with the first
+    # (docs/learning_experiments.md §21)
+    torch_seed: int | None = None
     threads: int = 2
     data: DataConfig = field(default_factory=DataConfig)
     autoenc: AutoEncConfig = field(default_factory=AutoEncConfig)
@@ -92,6 +96,11 @@ class TrainConfig:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @property
+    def net_seed(self) -> int:
+        """The seed of the networks' initialisation and batch order."""
+        return self.seed if self.torch_seed is None else self.torch_seed
 
 
 def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
@@ -108,6 +117,10 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
         current = getattr(defaults, key)
         if dataclasses.is_dataclass(current):
             kwargs[key] = from_dict(type(current), value, name)
+        elif current is None:  # an optional integer (torch_seed)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+                raise ConfigError(f"config key {name!r}: expected an integer or null")
+            kwargs[key] = value
         elif isinstance(current, tuple):
             if not isinstance(value, list | tuple):
                 raise ConfigError(f"config key {name!r}: expected a list")

@@ -307,7 +307,7 @@ def train(
     place the thresholds for a low false-alarm rate without changing the networks;
     ``namer_only`` flights (faulty flights, split by flight as well) only for the partial-loss
     namer, trained last (``cfg.namer``)."""
-    seed_everything(cfg.seed, cfg.threads)
+    seed_everything(cfg.net_seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
     train_f, val_f = split_flights(flights, dc.val_fraction, cfg.seed)
@@ -329,7 +329,9 @@ def train(
     xv_t = torch.from_numpy(norm.apply(xv))
     log.info("detector: %d training and %d validation normal windows", len(xn), len(xv))
     ae = AutoEnc(cfg.autoenc)
-    ae_hist = _fit("autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.seed)
+    ae_hist = _fit(
+        "autoenc", ae, nn.MSELoss(), xn_t, None, xv_t, None, cfg.optim_autoenc, cfg.net_seed
+    )
     maha = Mahalanobis().fit(OrtScorer(ae, cfg.threads)(xn_t.numpy()))
     # --- classifier --------------------------------------------------------------------------
     ct = emphasise_early(classifier_windows(train_f, dc, rng), dc.early_s, dc.early_repeats)
@@ -353,7 +355,7 @@ def train(
         torch.from_numpy(norm.apply(cv.x)),
         torch.from_numpy(cv.y),
         cfg.optim_dclnn,
-        cfg.seed + 1,
+        cfg.net_seed + 1,
         metric=_accuracy,
     )
     hn = cfg.hard_negatives
@@ -380,7 +382,7 @@ def train(
                 weight_decay=cfg.optim_dclnn.weight_decay,
                 patience=hn.epochs,
             ),
-            cfg.seed + 2 + r,
+            cfg.net_seed + 2 + r,
             metric=_accuracy,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
