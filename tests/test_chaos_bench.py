@@ -220,7 +220,6 @@ def test_two_rows_end_to_end(tmp_path: Path):
     assert signed.delay_ms is not None and signed.delay_ms < ref.delay_ms + 150.0, signed
 
 
-
 def test_soak_that_streams_nothing_is_an_error(tmp_path: Path):
     """A soak whose vehicle cannot fly (here: longer than the simulator flies) is a ChainError
     saying why, never a report of a daemon that was alive with nothing to read."""
