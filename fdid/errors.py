@@ -28,11 +28,19 @@ class MissingDependencyError(FdidError):
     """An optional dependency (the training extra) is not installed."""
 
 
-def require_torch() -> None:
-    """Fail with an install hint, not an ImportError, when the training extra is absent."""
+def require_extra(module: str, pin: str) -> None:
+    """Fail with an install hint, not an ImportError, when ``module`` of the training extra is
+    absent."""
+    import importlib
+
     try:
-        import torch  # noqa: F401
+        importlib.import_module(module)
     except ImportError:
         raise MissingDependencyError(
-            "this command needs the training extra: pip install 'fdid[train]' (torch==2.13.0)"
+            f"this command needs the training extra: pip install 'fdid[train]' ({pin})"
         ) from None
+
+
+def require_torch() -> None:
+    """:func:`require_extra` for torch (``fdid train``, ``fdid export``)."""
+    require_extra("torch", "torch==2.13.0")

@@ -68,13 +68,20 @@ class ThrustDrop:
             w[k, k] += a
         return w
 
+    def ratio(
+        self, windows: np.ndarray, accel_z: int, outputs: list[int], lag: np.ndarray
+    ) -> np.ndarray:
+        """(N, W, C) raw windows (``accel_z`` and ``outputs``: their columns) → (N, W) each row's
+        ``-accel_z`` over the lagged thrust of the commands; ``lag``: :meth:`lag_weights`."""
+        t = self.thrust(windows[:, :, outputs]) @ lag.T  # (N, W) the lagged thrust
+        return np.maximum(-windows[:, :, accel_z], _FLOOR) / np.maximum(t, _FLOOR)
+
     def of_windows(
         self, windows: np.ndarray, accel_z: int, outputs: list[int], lag: np.ndarray
     ) -> np.ndarray:
         """(N, W, C) raw windows (``accel_z`` and ``outputs``: their columns) → (N,) drops;
         ``lag``: :meth:`lag_weights` for W."""
-        t = self.thrust(windows[:, :, outputs]) @ lag.T  # (N, W) the lagged thrust
-        ratio = np.maximum(-windows[:, :, accel_z], _FLOOR) / np.maximum(t, _FLOOR)
+        ratio = self.ratio(windows, accel_z, outputs, lag)
         a = self.ref_start_row
         base = np.median(ratio[:, a : a + self.ref_rows], axis=1)
         end = ratio[:, -self.last_rows :].mean(axis=1)

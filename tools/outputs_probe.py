@@ -56,8 +56,7 @@ def main() -> None:
         """(N, W, C) → (N, W, C + 1) with the log force/thrust ratio when asked."""
         if not thrust:
             return x
-        t = td.thrust(x[:, :, outs]) @ lag.T
-        r = np.log(np.maximum(-x[:, :, az], 1e-3) / np.maximum(t, 1e-3))
+        r = np.log(td.ratio(x, az, outs, lag))
         return np.concatenate([x, r[:, :, None]], axis=2)
 
     ct = classifier_windows(train_f, dc, rng)

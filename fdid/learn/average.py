@@ -108,9 +108,7 @@ def write_average(base: Path, members: list[Path], out: Path, command: str) -> d
     affines = [None] + [_affine(bm["normalisation"], o.manifest["normalisation"]) for o in others]
     model = average_graph([onnx.load(str(f)) for f in files], affines)
     m = json.loads(json.dumps(bm))
-    if out.exists():
-        shutil.rmtree(out)
-    shutil.copytree(b.path, out)
+    shutil.copytree(b.path, out, dirs_exist_ok=True)
     cfile = out / m["classifier"]["file"]
     onnx.save(model, str(cfile))
     m["files"][m["classifier"]["file"]] = sha256_file(cfile)

@@ -8,22 +8,13 @@ import argparse
 import logging
 from pathlib import Path
 
-from fdid.errors import MissingDependencyError
+from fdid.errors import require_extra
 
 log = logging.getLogger(__name__)
 
 
-def _require_onnx() -> None:
-    try:
-        import onnx  # noqa: F401
-    except ImportError:
-        raise MissingDependencyError(
-            "this command needs the training extra: pip install 'fdid[train]' (onnx)"
-        ) from None
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    _require_onnx()
+    require_extra("onnx", "onnx")
     p.add_argument("--models", required=True, metavar="DIR",
                    help="the base bundle: everything but the classifier comes from it")  # fmt: skip
     p.add_argument("--member", required=True, action="append", metavar="DIR",
