@@ -30,14 +30,15 @@ class Models:
             if b is not None:
                 b.gate_limits = None
 
-    def pipeline(self) -> Any:
-        """The daemon's pipeline: one path, or both side by side."""
+    def pipeline(self, config: Any = None) -> Any:
+        """The daemon's pipeline: one path, or both side by side (``config``: a
+        :class:`fdid.pipeline.PipelineConfig` for both, default its defaults)."""
         from fdid.pipeline import Pipeline
         from fdid.twopath import TwoPathPipeline
 
         if self.outputs is None:
-            return Pipeline(self.imu)
-        return TwoPathPipeline(Pipeline(self.imu), Pipeline(self.outputs))
+            return Pipeline(self.imu, config)
+        return TwoPathPipeline(Pipeline(self.imu, config), Pipeline(self.outputs, config))
 
 
 def needs_outputs(bundle: Bundle) -> bool:

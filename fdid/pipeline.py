@@ -10,6 +10,7 @@ same bundle, windows and :class:`~fdid.decision.Decider` in batch.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -23,11 +24,44 @@ from fdid.windows import IMU_CHANNELS, grid_index_of, needs_outputs
 NO_MOTORS = (float("nan"),) * 4  # a sample's motor outputs where there are none
 
 
+PADS = ("reflect", "edge")  # how the part of a window from before a gap is filled
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Runtime knobs that are not the model's: gap tolerance of the resampler."""
+    """Runtime knobs that are not the model's: the resampler's gap tolerance, and how soon the
+    windows resume after a gap or at the start.
+
+    ``partial_window_s``: once this much fresh data is in, the models run on windows whose older
+    part, from before the gap, is filled from the fresh rows (``partial_pad``: ``reflect`` mirrors
+    them back in time, ``edge`` repeats the first), so that a fault just after the stream returns
+    is seen as soon as the data shows it instead of a whole window later; None waits for a whole
+    window of fresh data. Measured in docs/daemon.md, "Chaos bench".
+    """
 
     max_gap_s: float = 0.1
+    partial_window_s: float | None = 0.1
+    partial_pad: str = "edge"
+
+    def __post_init__(self) -> None:
+        if self.partial_pad not in PADS:
+            raise ValueError(f"partial_pad must be one of {PADS}")
+        if self.partial_window_s is not None and not self.partial_window_s > 0:
+            raise ValueError("partial_window_s must be positive (or None)")
+
+
+def pad_window(rows: np.ndarray, window: int, mode: str) -> np.ndarray:
+    """(n, C) fresh rows, oldest first, n ≤ window → (window, C): the rows at the end, the part
+    before them filled as ``mode`` says (``reflect``: the fresh rows mirrored back in time about
+    the first, repeatedly where they are fewer than the gap to fill; ``edge``: the first row)."""
+    n = len(rows)
+    if n == 0:
+        raise ValueError("pad_window: no rows")
+    if n >= window:
+        return rows[n - window :]
+    if mode == "edge" or n == 1:
+        return np.pad(rows, ((window - n, 0), (0, 0)), mode="edge")
+    return np.pad(rows, ((window - n, 0), (0, 0)), mode="reflect")
 
 
 class Pipeline:
@@ -38,6 +72,13 @@ class Pipeline:
         self.config = config or PipelineConfig()
         self._channels = tuple(int(c) for c in bundle.channels)
         self.needs_outputs = needs_outputs(self._channels)
+        ps = self.config.partial_window_s
+        # the fewest fresh rows a window is run on (a whole window where partial ones are off)
+        self._min_rows = (
+            bundle.window
+            if ps is None
+            else min(bundle.window, max(2, math.ceil(ps * bundle.rate_hz - 1e-9)))
+        )
         self._normaliser = bundle.normaliser
         self.stats: dict[str, int] = {
             "samples": 0,
@@ -46,6 +87,7 @@ class Pipeline:
             "scored": 0,
             "classified": 0,
             "calm": 0,
+            "partial": 0,
         }
         self.reset()
 
@@ -73,6 +115,11 @@ class Pipeline:
         """A whole window is in the ring since the start or the last gap."""
         return self._rows >= self.bundle.window
 
+    def ready(self) -> bool:
+        """Enough fresh rows since the start or the last gap for the models to run: a whole
+        window, or ``partial_window_s`` of one where partial windows are on."""
+        return self._rows >= self._min_rows
+
     def restart_decision(self) -> None:
         """A fresh decision state, the window kept (this path takes over from the other)."""
         self.decider = self.bundle.decider()
@@ -89,6 +136,7 @@ class Pipeline:
         self._generation = self.resampler.generation
         self._since_window = -1  # -1 until the first window since the start or the last gap
         self._last_score: float | None = None
+        self._skipped: tuple[int, int] | None = None  # the window the latest push did not run
 
     def push(
         self, sample: ImuSample, motors: tuple[float, ...] | None = None, infer: bool = True
@@ -97,6 +145,7 @@ class Pipeline:
         :mod:`fdid.motor_outputs`). ``infer`` False keeps the window filled without running the
         models (the path not in use, ready to take over)."""
         self.stats["samples"] += 1
+        self._skipped = None
         v = sample.values()
         if self.needs_outputs:
             v = (*v, *(motors or NO_MOTORS))
@@ -116,7 +165,7 @@ class Pipeline:
             ring[k] = g
             ring[k + w] = g
             self._rows += 1
-            if self._rows < w:
+            if self._rows < self._min_rows:
                 continue
             k = grid_index_of(t_usec, b.rate_hz)  # windows end where k % stride == 0
             if k % b.stride:
@@ -124,13 +173,28 @@ class Pipeline:
             self._since_window = 0
             if infer:
                 events.extend(self._window(t_usec, k // b.stride))
+            else:
+                self._skipped = (t_usec, k // b.stride)
         return events
+
+    def run_skipped(self) -> list[Event]:
+        """Run the models on the window that the latest push completed without running them
+        (``infer`` False), if any: a path that takes over at that sample decides from it at
+        once instead of a stride later."""
+        skipped, self._skipped = self._skipped, None
+        if skipped is None:
+            return []
+        return self._window(*skipped)
 
     def _window(self, t_usec: int, n: int) -> list[Event]:
         """The window ending at grid row ``t_usec``, the ``n``-th window of vehicle time."""
         b = self.bundle
-        start = self._rows % b.window  # the oldest row of the window
-        rows = self._ring[start : start + b.window]
+        if self._rows < b.window:  # fresh rows since a gap: ring[0 : rows], padded
+            rows = pad_window(self._ring[: self._rows], b.window, self.config.partial_pad)
+            self.stats["partial"] += 1
+        else:
+            start = self._rows % b.window  # the oldest row of the window
+            rows = self._ring[start : start + b.window]
         x = self._normaliser.apply(rows)[None]
         drop = None  # the thrust drop (fdid.thrust), for a bundle with the thrust trigger
         if b.thrust_threshold is not None:

@@ -3,9 +3,11 @@ IMU-only bundle whenever they do not (issue "Motor outputs"; docs/daemon.md, "Mo
 
 Both pipelines see every IMU sample, so either can decide at once: the one in use runs its models,
 the other only keeps its window filled. The IMU path never waits for the outputs. The outputs
-path takes over once it holds a whole window of outputs (so a flapping stream does not switch
-back and forth faster than a window), and hands back at the first sample whose outputs are
-missing or stale. Each change is a :class:`PathChange` for the daemon to say once.
+path takes over once its models can run on its outputs (a whole window of them, or the part of
+one that :class:`~fdid.pipeline.PipelineConfig` ``partial_window_s`` asks for; so a flapping
+stream does not switch back and forth faster than that), deciding at once from the window that
+sample completed, and hands back at the first sample whose outputs are missing or stale. Each
+change is a :class:`PathChange` for the daemon to say once.
 """
 
 from __future__ import annotations
@@ -112,8 +114,10 @@ class TwoPathPipeline:
         if motors is not None:
             self._outputs_fed = True
             events += self.outputs.push(sample, motors, infer=self.path == OUTPUTS)
-            if self.path == IMU and self.outputs.full():
-                self._switch(OUTPUTS, "in_use", "a whole window of motor outputs", self.outputs, t)
+            if self.path == IMU and self.outputs.ready():
+                why = "a whole window" if self.outputs.full() else "the fresh part of a window"
+                self._switch(OUTPUTS, "in_use", f"{why} of motor outputs", self.outputs, t)
+                events += self.outputs.run_skipped()  # the window it completed, at once
         waited = t - self._first_usec > ABSENT_AFTER_S * 1e6
         if self.path == IMU and not self._absent_said and waited:
             self._absent_said = True

@@ -101,7 +101,9 @@ def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path
     assert said[0]["source"] == "SERVO_OUTPUT_RAW" and said[0]["rate_hz"] >= 190
     pipe = replay.service.pipeline
     assert pipe.path == "outputs" and pipe.stats["outputs_windows"] > 100
-    assert pipe.stats["windows"] == 0  # the IMU path kept its window, ran no model
+    # the IMU path kept its window and ran no model, but for its first window (100 ms of IMU
+    # samples) while the outputs path waited for its own first 100 ms of outputs
+    assert pipe.stats["windows"] <= 1
     assert all(e["detail"]["path"] == "outputs" for e in events if e["event"] != "stream")
 
 
@@ -273,3 +275,46 @@ def test_a_restart_does_not_say_the_outputs_were_lost(tiny_models: Path, tmp_pat
         pipe.push(s, tuple(float(m) for m in flight.outputs[k]))
     said = [(c.status, c.path) for c in pipe.take_changes()]
     assert said == [("in_use", "outputs")] and pipe.path == "outputs"
+
+
+def test_after_a_link_loss_the_outputs_path_decides_100_ms_after_the_return(
+    tiny_models: Path, tmp_path: Path
+):
+    """Every frame cut from 3.0 to 5.0 s of flight (a link loss): the first window after the
+    return runs on its first 100 ms (the rest of the window the first sample repeated), on the
+    outputs path, which takes over at that sample and decides from the window it completed."""
+    from fdid.daemon.cli_run import load_pipeline
+
+    tlog = _fly_tlog(tmp_path)
+    records = split_tlog(tlog.read_bytes())
+    first = records[0][0]
+    cut = tmp_path / "loss.tlog"
+    with cut.open("wb") as f:
+        for ts, frame in records:
+            if not 3.0e6 <= ts - first < 5.0e6:
+                f.write(struct.pack(">Q", ts) + frame)
+    cfg = config.from_mapping({"models": str(tiny_models)})
+    out = io.StringIO()
+    replay = Replay(cfg, load_pipeline(cfg), out)
+    pipe = replay.service.pipeline
+    ran: list[tuple[int, int]] = []  # (time_usec, fresh rows) of each outputs window
+    window = pipe.outputs._window
+
+    def recorded(t_usec: int, n: int) -> list:
+        ran.append((t_usec, pipe.outputs._rows))
+        return window(t_usec, n)
+
+    pipe.outputs._window = recorded  # type: ignore[method-assign]
+    replay.feed_file(cut)
+    events = [json.loads(line) for line in out.getvalue().splitlines()]
+    said = [e for e in events if e["detail"].get("status") == "outputs"]
+    assert [e["detail"]["outputs"]["status"] for e in said] == ["in_use", "lost", "in_use"]
+    back_usec = said[1]["time_usec"]  # the first IMU sample after the return (outputs stale)
+    in_use = said[2]
+    assert in_use["detail"]["outputs"]["reason"] == "the fresh part of a window of motor outputs"
+    assert 0.09 <= (in_use["time_usec"] - back_usec) / 1e6 <= 0.14
+    after = [(t, rows) for t, rows in ran if t >= in_use["time_usec"]]
+    rate = pipe.outputs.rate_hz
+    assert after[0][0] == in_use["time_usec"]  # a window at the take-over sample itself
+    assert round(0.1 * rate) <= after[0][1] < pipe.outputs.bundle.window  # a partial one
+    assert pipe.outputs.stats["partial"] > 0

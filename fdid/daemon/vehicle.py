@@ -206,12 +206,14 @@ class StreamMonitor:
         grace_s: float = 3.0,
         timeout_s: float = 1.0,
         check_s: float = 0.5,
+        provisional_s: float = 0.1,
     ) -> None:
         self.min_rate_hz = min_rate_hz
         self.window_s = window_s
         self.grace_s = max(grace_s, window_s)
         self.timeout_s = timeout_s
         self.check_s = min(check_s, window_s)
+        self.provisional_s = provisional_s
         self.status = NONE
         self._arrivals: deque[float] = deque()
         self._t0 = 0.0
@@ -250,13 +252,16 @@ class StreamMonitor:
         return self._rate
 
     def provisional_ok(self, now: float) -> bool:
-        """While still checking: the samples so far, over at least half the check, came at
-        the minimum rate or faster (so an event need not wait for the check to end)."""
+        """While still checking: the samples so far, over at least ``provisional_s`` (or half
+        the check, if shorter), came at the minimum rate or faster, so an event need not wait
+        for the check to end. 100 ms is what the models' first window after a gap reads
+        (:class:`fdid.pipeline.PipelineConfig`): a stream as fast as that window needs."""
         a = self._arrivals
         if self.status != CHECKING or len(a) < 2:
             return False
         span = a[-1] - a[0]
-        return span >= self.check_s / 2 and (len(a) - 1) / span >= self.min_rate_hz
+        need = min(self.provisional_s, self.check_s / 2)
+        return span >= need - 1e-9 and (len(a) - 1) / span >= self.min_rate_hz
 
     @property
     def last_rate(self) -> float:
