@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import shutil
 import socket
 import struct
@@ -94,7 +95,7 @@ def _outputs_events(events: list[dict]) -> list[dict]:
     return [e["detail"]["outputs"] for e in events if e["detail"].get("status") == "outputs"]
 
 
-def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path):
+def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path, caplog):
     replay, events = _replay(tiny_models, _fly_tlog(tmp_path))
     said = _outputs_events(events)
     assert [(s["status"], s["path"]) for s in said] == [("in_use", "outputs")]
@@ -105,6 +106,11 @@ def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path
     # samples) while the outputs path waited for its own first 100 ms of outputs
     assert pipe.stats["windows"] <= 1
     assert all(e["detail"]["path"] == "outputs" for e in events if e["event"] != "stream")
+    with caplog.at_level(logging.INFO, logger="fdid.daemon.service"):
+        replay.service.close()
+    stop = next(r.getMessage() for r in caplog.records if r.getMessage().startswith("stopped:"))
+    n = pipe.stats["windows"] + pipe.stats["outputs_windows"]
+    assert f"; {n} windows, " in stop  # the last line counts both paths' windows
 
 
 def test_without_outputs_the_imu_path_decides_and_says_so_once(tiny_models: Path, tmp_path):

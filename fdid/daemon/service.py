@@ -1111,6 +1111,10 @@ class Service:
         if self._poller is not None:
             self._poller.close()
         ps = getattr(self.pipeline, "stats", {})
+
+        def both(key: str) -> int:  # the IMU path's and the outputs path's (fdid.twopath)
+            return int(ps.get(key, 0)) + int(ps.get(f"outputs_{key}", 0))
+
         log.info(
             "stopped: %d IMU samples, %d events, %d frames (and %d of unused ids, not CRC-checked)"
             "; %d windows, %d classified (%d calm by the gate); bad input %s",
@@ -1118,8 +1122,8 @@ class Service:
             self.counts["events"],
             self.scanner.stats.frames,
             self.scanner.stats.unchecked,
-            ps.get("windows", 0),
-            ps.get("classified", 0),
-            ps.get("calm", 0),
+            both("windows"),
+            both("classified"),
+            both("calm"),
             {k: v for k, v in self.bad_counts().items() if v} or "none",
         )
