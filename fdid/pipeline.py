@@ -40,7 +40,7 @@ class PipelineConfig:
     """
 
     max_gap_s: float = 0.1
-    partial_window_s: float | None = 0.1
+    partial_window_s: float | None = 0.02
     partial_pad: str = "edge"
 
     def __post_init__(self) -> None:
@@ -114,6 +114,11 @@ class Pipeline:
     def full(self) -> bool:
         """A whole window is in the ring since the start or the last gap."""
         return self._rows >= self.bundle.window
+
+    @property
+    def fresh_s(self) -> float:
+        """Seconds of fresh data the first window after a gap reads."""
+        return self._min_rows / self.bundle.rate_hz
 
     def ready(self) -> bool:
         """Enough fresh rows since the start or the last gap for the models to run: a whole

@@ -58,6 +58,10 @@ class TwoPathPipeline:
         return self.imu.rate_hz
 
     @property
+    def fresh_s(self) -> float:
+        return max(self.imu.fresh_s, self.outputs.fresh_s)
+
+    @property
     def channels(self) -> tuple[int, ...]:
         return tuple(sorted(set(self.imu.channels) | set(self.outputs.channels)))
 

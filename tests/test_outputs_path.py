@@ -283,12 +283,13 @@ def test_a_restart_does_not_say_the_outputs_were_lost(tiny_models: Path, tmp_pat
     assert said == [("in_use", "outputs")] and pipe.path == "outputs"
 
 
-def test_after_a_link_loss_the_outputs_path_decides_100_ms_after_the_return(
+def test_after_a_link_loss_the_outputs_path_decides_from_the_first_fresh_samples(
     tiny_models: Path, tmp_path: Path
 ):
     """Every frame cut from 3.0 to 5.0 s of flight (a link loss): the first window after the
-    return runs on its first 100 ms (the rest of the window the first sample repeated), on the
-    outputs path, which takes over at that sample and decides from the window it completed."""
+    return runs on its first few samples (the rest of the window the first sample repeated), on
+    the outputs path, which takes over at that sample and decides from the window it
+    completed."""
     from fdid.daemon.cli_run import load_pipeline
 
     tlog = _fly_tlog(tmp_path)
@@ -318,9 +319,12 @@ def test_after_a_link_loss_the_outputs_path_decides_100_ms_after_the_return(
     back_usec = said[1]["time_usec"]  # the first IMU sample after the return (outputs stale)
     in_use = said[2]
     assert in_use["detail"]["outputs"]["reason"] == "the fresh part of a window of motor outputs"
-    assert 0.09 <= (in_use["time_usec"] - back_usec) / 1e6 <= 0.14
+    fresh_s = pipe.outputs.fresh_s  # the fresh data the first window after a gap reads
+    assert 0 < fresh_s < 0.25
+    # within the fresh part, the first outputs after the first IMU sample, and a stride
+    assert fresh_s <= (in_use["time_usec"] - back_usec) / 1e6 <= fresh_s + 0.05
     after = [(t, rows) for t, rows in ran if t >= in_use["time_usec"]]
     rate = pipe.outputs.rate_hz
     assert after[0][0] == in_use["time_usec"]  # a window at the take-over sample itself
-    assert round(0.1 * rate) <= after[0][1] < pipe.outputs.bundle.window  # a partial one
+    assert round(fresh_s * rate) <= after[0][1] < pipe.outputs.bundle.window  # a partial one
     assert pipe.outputs.stats["partial"] > 0

@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
 
     faults = [x for x in flights if not normal(x[1]) and x[1]["fault"]["thrust_factor"] == 0.0]
     normals = [x for x in flights if normal(x[1])]
-    pick = lambda xs, n: xs[:: max(1, len(xs) // n)][:n]  # noqa: E731
+    pick = lambda xs, n: xs[:: max(1, len(xs) // max(1, n))][:n]  # noqa: E731
     chosen = pick(faults, a.faults) + pick(normals, a.normals)
     tmpdir = Path("build/gap_study_tmp")
     tmpdir.mkdir(parents=True, exist_ok=True)
@@ -178,17 +178,24 @@ def summarise(rows: list[dict], words: list[str], ends: list[float]) -> None:
     for e in ends:
         for w in words:
             sel = [r for r in rows if f"{w}@{e}" in r]
+            # the issue's limit: undisturbed + 20 ms, or 50 ms after the return where the
+            # loss ends after the onset (e < 0: the fault came during it)
+            back_ms = max(0.0, -e * 1e3 + 50.0)
             _line(
                 f"ends {e:4.2f} s before",
                 w,
                 [r[f"{w}@{e}"] for r in sel],
-                [und[r["flight"]] for r in sel],
+                [
+                    None if und[r["flight"]] is None else max(und[r["flight"]] + 20, back_ms)
+                    for r in sel
+                ],
             )
 
 
 def _line(what: str, w: str, xs: list[dict], ref: list) -> None:
     """One row: detected, named right, delay median and p95, alarms before the onset, and how
-    many came later than the same flight's undisturbed delay + 20 ms (``ref``)."""
+    many came later than their limit (``ref``: the same flight's undisturbed delay + 20 ms, or
+    the return + 50 ms)."""
     d = np.array([x["delay_ms"] for x in xs if x["delay_ms"] is not None])
     right = sum(x["right"] for x in xs)
     early = sum(x["early"] for x in xs)
@@ -196,12 +203,12 @@ def _line(what: str, w: str, xs: list[dict], ref: list) -> None:
     late = sum(
         1
         for x, u in zip(xs, ref, strict=True)
-        if u is not None and (x["delay_ms"] is None or x["delay_ms"] > u + 20)
+        if u is not None and (x["delay_ms"] is None or x["delay_ms"] > u)
     )
     paths = sorted({str(x["path"]) for x in xs})
     print(
         f"{what:20s} {w:12s} n {len(xs)} detected {len(d)} right {right}"
-        f" median {q[0]:.1f} p95 {q[1]:.1f} ms  early {early}  over ref+20 {late}"
+        f" median {q[0]:.1f} p95 {q[1]:.1f} ms  early {early}  over the limit {late}"
         f"  paths {paths}"
     )
 

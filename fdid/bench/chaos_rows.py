@@ -102,11 +102,12 @@ class Row:
 def rows() -> list[Row]:
     """Every row of the bench, in order (the first is the reference)."""
     out = [Row("undisturbed", lambda hz: cd.Disturbance(), quick=True, silent=True)]
-    for off in (0.1, 0.25, 0.5, 1.0):
+    for off in (-0.1, 0.1, 0.25, 0.5, 1.0):  # -0.1: the fault comes during the loss
         end = ONSET_S - off
+        when = f"{off:g} s before the onset" if off > 0 else f"{-off:g} s after the onset"
         out.append(
             Row(
-                f"link loss 3 s, ends {off:g} s before the onset",
+                f"link loss 3 s, ends {when}",
                 lambda hz, e=end: cd.LinkLoss(e - 3.0, e),
                 ("lost", "resumed"),
                 loss_end_s=end,

@@ -119,6 +119,8 @@ class NotifySocket:
     def __init__(self, path: Path, on_status: Callable[[str], None] | None = None) -> None:
         self.path = path
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        if path.is_socket():  # a socket left by an earlier run into the same --keep folder
+            path.unlink()
         self.sock.bind(str(path))
         self.sock.settimeout(0.1)
         self.messages: list[tuple[float, str]] = []

@@ -188,8 +188,14 @@ class Service:
         if getattr(pipeline, "wants_outputs", False) and cfg.motor_outputs_use:
             self.motor_feed = MotorFeed(cfg, pipeline.rate_hz)
         self.outputs_path: dict[str, Any] = {}  # the latest path change said (status, path)
+        # an event after a gap waits for as much of the returned stream as the first window
+        # after a gap reads (fdid.pipeline.PipelineConfig), at the rate the models need
         self.stream = StreamMonitor(
-            self.min_rate_hz, cfg.rate_window_s, cfg.rate_grace_s, cfg.imu_timeout_s
+            self.min_rate_hz,
+            cfg.rate_window_s,
+            cfg.rate_grace_s,
+            cfg.imu_timeout_s,
+            provisional_s=float(getattr(pipeline, "fresh_s", 0.1)),
         )
         self.counts: Counter[str] = Counter()
         self.events: list[Event] = []  # everything forwarded, in order
