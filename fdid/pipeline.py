@@ -36,7 +36,7 @@ class PipelineConfig:
     part, from before the gap, is filled from the fresh rows (``partial_pad``: ``reflect`` mirrors
     them back in time, ``edge`` repeats the first), so that a fault just after the stream returns
     is seen as soon as the data shows it instead of a whole window later; None waits for a whole
-    window of fresh data. Measured in docs/daemon.md, "Chaos bench".
+    window of fresh data. Chosen and measured in docs/daemon.md, "After a gap".
     """
 
     max_gap_s: float = 0.1
@@ -170,6 +170,7 @@ class Pipeline:
             ring[k] = g
             ring[k + w] = g
             self._rows += 1
+            self._skipped = None  # only a window the push's last row completed can still run
             if self._rows < self._min_rows:
                 continue
             k = grid_index_of(t_usec, b.rate_hz)  # windows end where k % stride == 0
