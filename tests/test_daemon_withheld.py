@@ -93,7 +93,8 @@ def test_event_while_the_stream_is_checked_waits_and_is_sent_once_trusted(tmp_pa
     kinds = [e.event for e in svc.events]
     assert kinds[:1] == ["stream"] and "fault" in kinds and kinds[-1] == "clear"
     fault = next(e for e in svc.events if e.event == "fault")
-    # waited for 100 ms of the returned stream at the rate the models need (not the whole check)
+    # waited for 100 ms of the returned stream at the rate the models need (the monitor's
+    # default: the fake pipeline says no fresh_s), not for the whole check
     assert 0.03 <= fault.detail["delayed_s"] <= 0.07
     assert svc.counts["events_waited"] == 1 and not svc.withheld
 

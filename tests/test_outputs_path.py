@@ -11,6 +11,7 @@ import logging
 import shutil
 import socket
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -81,14 +82,31 @@ def _fly_tlog(tmp_path: Path, outputs: str = "servo", fault: str = "2", seconds:
     return out
 
 
-def _replay(models: Path, tlog: Path) -> tuple[Replay, list[dict]]:
+def _new_replay(models: Path) -> tuple[Replay, io.StringIO]:
+    """A replay of the models folder, not fed yet, and where its ``--json`` lines go."""
     from fdid.daemon.cli_run import load_pipeline
 
     cfg = config.from_mapping({"models": str(models)})
     out = io.StringIO()
-    replay = Replay(cfg, load_pipeline(cfg), out)
+    return Replay(cfg, load_pipeline(cfg), out), out
+
+
+def _replay(models: Path, tlog: Path) -> tuple[Replay, list[dict]]:
+    replay, out = _new_replay(models)
     replay.feed_file(tlog)
     return replay, [json.loads(line) for line in out.getvalue().splitlines()]
+
+
+def _cut_tlog(tlog: Path, out: Path, drop: Callable[[float, int], bool]) -> Path:
+    """``tlog`` without the records that ``drop(seconds since its first record, msgid)`` says."""
+    records = split_tlog(tlog.read_bytes())
+    first = records[0][0]
+    with out.open("wb") as f:
+        for ts, frame in records:
+            msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+            if not drop((ts - first) / 1e6, msgid):
+                f.write(struct.pack(">Q", ts) + frame)
+    return out
 
 
 def _outputs_events(events: list[dict]) -> list[dict]:
@@ -102,8 +120,8 @@ def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path
     assert said[0]["source"] == "SERVO_OUTPUT_RAW" and said[0]["rate_hz"] >= 190
     pipe = replay.service.pipeline
     assert pipe.path == "outputs" and pipe.stats["outputs_windows"] > 100
-    # the IMU path kept its window and ran no model, but for its first window (100 ms of IMU
-    # samples) while the outputs path waited for its own first 100 ms of outputs
+    # the IMU path kept its window and ran no model, but for its first (partial) window while
+    # the outputs path waited for its own first outputs
     assert pipe.stats["windows"] <= 1
     assert all(e["detail"]["path"] == "outputs" for e in events if e["event"] != "stream")
     with caplog.at_level(logging.INFO, logger="fdid.daemon.service"):
@@ -128,16 +146,11 @@ def test_outputs_lost_and_back_switch_paths_once_each_and_lose_no_imu_sample(
 ):
     """SERVO_OUTPUT_RAW cut from 3.0 to 4.0 s of flight: the IMU path takes over at the first
     sample without fresh outputs and hands back a window after they return."""
-    tlog = _fly_tlog(tmp_path)
-    records = split_tlog(tlog.read_bytes())
-    first = records[0][0]
-    cut = tmp_path / "cut.tlog"
-    with cut.open("wb") as f:
-        for ts, frame in records:
-            msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
-            if msgid == SERVO_OUTPUT_RAW and 3.0e6 <= ts - first < 4.0e6:
-                continue
-            f.write(struct.pack(">Q", ts) + frame)
+    cut = _cut_tlog(
+        _fly_tlog(tmp_path),
+        tmp_path / "cut.tlog",
+        lambda s, msgid: msgid == SERVO_OUTPUT_RAW and 3.0 <= s < 4.0,
+    )
     replay, events = _replay(tiny_models, cut)
     said = _outputs_events(events)
     assert [(s["status"], s["path"]) for s in said] == [
@@ -290,19 +303,8 @@ def test_after_a_link_loss_the_outputs_path_decides_from_the_first_fresh_samples
     return runs on its first few samples (the rest of the window the first sample repeated), on
     the outputs path, which takes over at that sample and decides from the window it
     completed."""
-    from fdid.daemon.cli_run import load_pipeline
-
-    tlog = _fly_tlog(tmp_path)
-    records = split_tlog(tlog.read_bytes())
-    first = records[0][0]
-    cut = tmp_path / "loss.tlog"
-    with cut.open("wb") as f:
-        for ts, frame in records:
-            if not 3.0e6 <= ts - first < 5.0e6:
-                f.write(struct.pack(">Q", ts) + frame)
-    cfg = config.from_mapping({"models": str(tiny_models)})
-    out = io.StringIO()
-    replay = Replay(cfg, load_pipeline(cfg), out)
+    cut = _cut_tlog(_fly_tlog(tmp_path), tmp_path / "loss.tlog", lambda s, _: 3.0 <= s < 5.0)
+    replay, out = _new_replay(tiny_models)
     pipe = replay.service.pipeline
     ran: list[tuple[int, int]] = []  # (time_usec, fresh rows) of each outputs window
     window = pipe.outputs._window

@@ -254,8 +254,8 @@ class StreamMonitor:
     def provisional_ok(self, now: float) -> bool:
         """While still checking: the samples so far, over at least ``provisional_s`` (or half
         the check, if shorter), came at the minimum rate or faster, so an event need not wait
-        for the check to end. 100 ms is what the models' first window after a gap reads
-        (:class:`fdid.pipeline.PipelineConfig`): a stream as fast as that window needs."""
+        for the check to end. The daemon passes what the models' first window after a gap
+        reads (:attr:`fdid.pipeline.Pipeline.fresh_s`): a stream as fast as that window needs."""
         a = self._arrivals
         if self.status != CHECKING or len(a) < 2:
             return False
