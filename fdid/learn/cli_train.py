@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -55,17 +56,40 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "decision settings (its triggers and their debounce), on the same campaigns it was "
         "trained on; from a bundle, --out is the new bundle folder (run fdid gate on it after)",
     )
+    p.add_argument(
+        "--teacher",
+        metavar="BUNDLE",
+        help="distil: the classifier also learns this bundle's probabilities (e.g. an average "
+        "of classifiers, fdid average), weighted by the recipe's distil settings; a bundle of "
+        "the same channels, window, rate and classes",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="threads for torch and ONNX Runtime (default: the recipe's threads, 2); results "
+        "depend on it",
+    )
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
 
 def run(args: argparse.Namespace) -> int:
     from fdid.dataset import load_campaign
+    from fdid.errors import ConfigError
     from fdid.learn.allocator import keep_freed_memory
     from fdid.learn.config import load_config
+    from fdid.learn.distil import Teacher
     from fdid.learn.rebundle import is_bundle, rethreshold_bundle
     from fdid.learn.train import rethreshold, save_checkpoint, train
 
     cfg = load_config(args.config)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ConfigError("--threads must be ≥ 1")
+        cfg = dataclasses.replace(cfg, threads=args.threads)
+    if args.teacher and args.thresholds_only:
+        raise ConfigError("--teacher trains a classifier; --thresholds-only trains nothing")
+    teacher = Teacher(Path(args.teacher), cfg) if args.teacher else None
     t0 = time.monotonic()
     if keep_freed_memory():  # 20-30 % off each epoch here, same numbers (fdid/learn/allocator.py)
         log.info("allocator: freed memory stays in the heap (glibc), for speed; results unchanged")
@@ -93,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.thresholds_only:
         result = rethreshold(Path(args.thresholds_only), flights, cfg, val_only, thr_only)
     else:
-        result = train(flights, cfg, val_only, thr_only, namer_only)
+        result = train(flights, cfg, val_only, thr_only, namer_only, teacher)
     out = Path(args.out)
     data = {f.campaign for f in flights + val_only + thr_only + namer_only}
     data |= set(result.state.get("thresholds_only", {}).get("trained_by", {}).get("data", []))

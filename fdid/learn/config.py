@@ -78,6 +78,19 @@ class NamerConfig:
 
 
 @dataclass(frozen=True)
+class DistilConfig:
+    """Distillation (``fdid train --teacher BUNDLE``): the classifier learns the teacher bundle's
+    probabilities beside the labels, on the same windows. The teacher is typically an average of
+    several classifiers (``fdid average``), whose accuracy one network of the same size can keep
+    at a third of the cost (docs/learning_experiments.md §23). Per window the loss is
+    ``(1 - weight) * CE(label) + weight * T² * CE(teacher's softmax at T, student's at T)``, each
+    weighted by the label's class weight, as without a teacher."""
+
+    weight: float = 0.7  # share of the teacher's targets in the classifier's loss
+    temperature: float = 1.0
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     seed: int = 0  # the flights' split, the windows drawn, and (unless torch_seed) the networks
     # the networks' initialisation, dropout and batch order alone (None: seed): a second
@@ -92,6 +105,7 @@ class TrainConfig:
     optim_dclnn: OptimConfig = field(default_factory=lambda: OptimConfig(epochs=15))
     hard_negatives: HardNegativeConfig = field(default_factory=HardNegativeConfig)
     namer: NamerConfig = field(default_factory=NamerConfig)
+    distil: DistilConfig = field(default_factory=DistilConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
 
     def as_dict(self) -> dict[str, Any]:
@@ -175,6 +189,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         )
     if not cfg.namer.after_s > 0 or cfg.namer.min_windows < 1:
         raise ConfigError("namer: need after_s > 0 and min_windows ≥ 1")
+    if not 0 <= cfg.distil.weight <= 1 or not cfg.distil.temperature > 0:
+        raise ConfigError("distil: need 0 ≤ weight ≤ 1 and temperature > 0")
     if not 0 < cfg.data.rate_hz <= 1000:
         raise ConfigError("data.rate_hz must be in (0, 1000]")
     if not 1 <= cfg.decision.debounce_n <= cfg.decision.debounce_m:
@@ -194,6 +210,7 @@ __all__ = [
     "ConvFront",
     "DataConfig",
     "DecisionConfig",
+    "DistilConfig",
     "HardNegativeConfig",
     "NamerConfig",
     "OptimConfig",

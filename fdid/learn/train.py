@@ -27,6 +27,7 @@ from fdid.learn.data import (
     normal_windows,
     threshold_windows,
 )
+from fdid.learn.distil import DistilLoss, Teacher, label_accuracy
 from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, choose_trigger_thresholds
@@ -294,19 +295,39 @@ def thresholds_from_scorers(
     return out
 
 
+def _classifier_objective(cfg: TrainConfig, teacher: Teacher | None):
+    """(loss from class weights, targets from raw windows and labels, early-stopping metric):
+    cross-entropy on the labels, or with a teacher :mod:`fdid.learn.distil`'s."""
+    if teacher is None:
+        return (
+            lambda w: nn.CrossEntropyLoss(weight=w),
+            lambda x, y: torch.from_numpy(y),
+            _accuracy,
+        )
+    log.info(
+        "distillation: the teacher %s's probabilities at T=%.2f carry %.0f %% of the loss",
+        teacher.path,
+        cfg.distil.temperature,
+        100 * cfg.distil.weight,
+    )
+    return (lambda w: DistilLoss(w, cfg.distil), teacher.targets, label_accuracy)
+
+
 def train(
     flights: list[FlightData],
     cfg: TrainConfig,
     val_only: list[FlightData] | None = None,
     threshold_only: list[FlightData] | None = None,
     namer_only: list[FlightData] | None = None,
+    teacher: Teacher | None = None,
 ) -> TrainResult:
     """Both networks, the Mahalanobis model and the thresholds, from campaign flights;
     ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only,
     ``threshold_only`` flights (normal flights) only to choose the thresholds: more hours there
     place the thresholds for a low false-alarm rate without changing the networks;
     ``namer_only`` flights (faulty flights, split by flight as well) only for the partial-loss
-    namer, trained last (``cfg.namer``)."""
+    namer, trained last (``cfg.namer``). With a ``teacher`` the classifier learns its
+    probabilities beside the labels (``cfg.distil``, :mod:`fdid.learn.distil`)."""
     seed_everything(cfg.net_seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
@@ -345,18 +366,19 @@ def train(
     )
     weights = torch.tensor(_class_weights(counts, dc.none_weight), dtype=torch.float32)
     net = Dclnn(cfg.dclnn)
-
+    loss, targets, metric = _classifier_objective(cfg, teacher)
+    cv_target = targets(cv.x, cv.y)
     cl_hist = _fit(
         "dclnn",
         net,
-        nn.CrossEntropyLoss(weight=weights),
+        loss(weights),
         torch.from_numpy(norm.apply(ct.x)),
-        torch.from_numpy(ct.y),
+        targets(ct.x, ct.y),
         torch.from_numpy(norm.apply(cv.x)),
-        torch.from_numpy(cv.y),
+        cv_target,
         cfg.optim_dclnn,
         cfg.net_seed + 1,
-        metric=_accuracy,
+        metric=metric,
     )
     hn = cfg.hard_negatives
     mined: list[np.ndarray] = []
@@ -370,11 +392,11 @@ def train(
         cl_hist += _fit(
             f"dclnn (hard negatives{f', round {r + 1}' if hn.rounds > 1 else ''})",
             net,
-            nn.CrossEntropyLoss(weight=weights2),
+            loss(weights2),
             torch.from_numpy(norm.apply(x2)),
-            torch.from_numpy(y2),
+            targets(x2, y2),
             torch.from_numpy(norm.apply(cv.x)),
-            torch.from_numpy(cv.y),
+            cv_target,
             OptimConfig(
                 epochs=hn.epochs,
                 batch=cfg.optim_dclnn.batch,
@@ -383,7 +405,7 @@ def train(
                 patience=hn.epochs,
             ),
             cfg.net_seed + 2 + r,
-            metric=_accuracy,
+            metric=metric,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
     thresholds = choose_thresholds(ae, maha, norm, net, val_f + list(threshold_only or []), cfg)
@@ -400,6 +422,7 @@ def train(
         "classes": [c.name for c in DEFAULT_CLASSES],
         "history": {"autoenc": ae_hist, "dclnn": cl_hist},
         "namer": namer_info,
+        **({"teacher": teacher.describe()} if teacher is not None else {}),
         "flights": {
             "train": sorted(f"{f.campaign}/{f.name}" for f in train_f),
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
