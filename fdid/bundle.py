@@ -21,6 +21,8 @@ from fdid.errors import BundleError
 from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
+from fdid.trim import OUTPUTS as TRIM_OUTPUTS
+from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices
 
 MANIFEST = "manifest.json"
@@ -60,6 +62,24 @@ class Bundle:
     gate_limits: np.ndarray | None = None  # the gate's limits (fdid.gate), if any
     thrust_threshold: float | None = None  # the thrust trigger's (fdid.thrust), if any
     thrust_drop: WindowDrop | None = None  # ... and the drop of its windows
+    trim_threshold: float | None = None  # the trim trigger's (fdid.trim), if any
+
+    @property
+    def trim_columns(self) -> list[int]:
+        """The motor commands' columns in this bundle's windows (the trim trigger's input)."""
+        return [self.channels.index(c) for c in TRIM_OUTPUTS]
+
+    def new_commands(self, raw_windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) raw windows → (B, stride, 4) the commands of the rows each window
+        added to the one before it (fdid.trim)."""
+        return new_rows(raw_windows, self.stride, self.trim_columns)
+
+    def trims(self, raw_windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) raw windows of one decision, in order → (B,) the trim after each
+        (fdid.trim); zeros for a bundle without the trim trigger."""
+        if self.trim_threshold is None:
+            return np.zeros(len(raw_windows))
+        return trim_series(self.new_commands(raw_windows), self.decision.trim_tau_s, self.rate_hz)
 
     def drops(self, raw_windows: np.ndarray) -> np.ndarray:
         """(B, window, C) raw (not normalised) windows → (B,) thrust drops (fdid.thrust);
@@ -92,6 +112,8 @@ class Bundle:
             namer=namer,
             namer_motors=self.namer_motors,
             thrust_threshold=self.thrust_threshold,
+            trim_threshold=self.trim_threshold,
+            rate_hz=self.rate_hz,
         )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
@@ -177,6 +199,10 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         thrust_threshold = None if tt is None else float(tt)
         if decision.thrust_trigger and thrust_threshold is None:
             raise BundleError(f"{mpath}: the thrust trigger is on but has no thrust_threshold")
+        rt = m["classifier"].get("trim_threshold") if decision.trim_trigger else None
+        trim_threshold = None if rt is None else float(rt)
+        if decision.trim_trigger and trim_threshold is None:
+            raise BundleError(f"{mpath}: the trim trigger is on but has no trim_threshold")
         nm = m.get("namer")
         namer_motors = tuple(int(k) for k in nm["motors"]) if nm is not None else ()
         namer_file = nm["file"] if nm is not None else None
@@ -204,6 +230,8 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
             thrust_drop = WindowDrop(decision.thrust_drop(), channels, window, rate)
         except ValueError as e:
             raise BundleError(f"{mpath}: thrust trigger: {e}") from None
+    if trim_threshold is not None and any(c not in channels for c in TRIM_OUTPUTS):
+        raise BundleError(f"{mpath}: the trim trigger needs the four motor outputs as channels")
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
     detector = _session(d / m["detector"]["file"], threads, batch)
@@ -259,6 +287,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         gate_limits,
         thrust_threshold,
         thrust_drop,
+        trim_threshold,
     )
     try:
         bundle.decider()

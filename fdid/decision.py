@@ -34,6 +34,7 @@ from scipy.special import logsumexp
 from fdid.classes import FaultClass
 from fdid.events import Event
 from fdid.thrust import ThrustDrop
+from fdid.trim import TrimFilter
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,12 @@ class DecisionConfig:
     thrust_expo: float = ThrustDrop.expo
     thrust_spin_min: float = ThrustDrop.spin_min
     thrust_spin_max: float = ThrustDrop.spin_max
+    # a fifth trigger, for a bundle that reads the motor outputs: the command trim (fdid.trim:
+    # one motor's command held above the others' for seconds, low-passed with trim_tau_s) above
+    # a threshold of its own; it names a partial loss of that motor when the classifier names
+    # nothing (a mild partial loss, whose windows look normal to the classifier)
+    trim_trigger: bool = False
+    trim_tau_s: float = 5.0
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
@@ -111,8 +118,12 @@ class Decider:
         namer: Namer | None = None,
         namer_motors: tuple[int, ...] = (),
         thrust_threshold: float | None = None,
+        trim_threshold: float | None = None,
+        rate_hz: float = 100.0,
     ) -> None:
         self.threshold = float(threshold)
+        self.trim_threshold = None if trim_threshold is None else float(trim_threshold)
+        self._rate_hz = float(rate_hz)
         self.thrust_threshold = None if thrust_threshold is None else float(thrust_threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
         self.slow_threshold = None if slow_threshold is None else float(slow_threshold)
@@ -129,6 +140,10 @@ class Decider:
             self.fault_threshold is None or not 1 <= cfg.thrust_debounce_n <= cfg.thrust_debounce_m
         ):
             raise ValueError("a thrust trigger needs the fast one and 1 ≤ thrust_debounce_n ≤ m")
+        if self.trim_threshold is not None and not cfg.trim_tau_s > 0:
+            raise ValueError("a trim trigger needs trim_tau_s > 0")
+        # the trim filter runs over the whole decision, across clears (a loss does not heal)
+        self.trim = TrimFilter(cfg.trim_tau_s, rate_hz) if self.trim_threshold is not None else None
         if not isinstance(cfg.detector_every, int) or cfg.detector_every < 1:
             raise ValueError("detector_every must be a whole number ≥ 1")
         if not cfg.partial_span_s >= 0:
@@ -169,6 +184,7 @@ class Decider:
             maxlen=HISTORY_WINDOWS
         )
         self._named_span: tuple[tuple[int, int], FaultClass] | None = None  # the namer's verdict
+        self._trim_hit: tuple[int, float] | None = None  # the trim trigger: (motor, confidence)
 
     def step(
         self,
@@ -179,6 +195,7 @@ class Decider:
         calm: bool = False,
         ae_due: bool = False,
         drop: Callable[[], float] | None = None,
+        commands: Callable[[], np.ndarray] | None = None,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
@@ -195,7 +212,10 @@ class Decider:
         whose thrust drop is above its threshold.
 
         ``drop``: a function giving the window's thrust drop (:mod:`fdid.thrust`), asked only
-        when the bundle has the thrust trigger and the evidence is above ``thrust_evidence``."""
+        when the bundle has the thrust trigger and the evidence is above ``thrust_evidence``.
+
+        ``commands``: a function giving the (R, 4) motor commands of the rows the window added
+        (:mod:`fdid.trim`), asked on every window when the bundle has the trim trigger."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -226,7 +246,12 @@ class Decider:
                 )
                 self._recent_thrust.append((hit, time_usec))
                 fired_cls |= sum(a for a, _ in self._recent_thrust) >= cfg.thrust_debounce_n
-        fired = fired_ae or fired_cls
+        fired_trim = False
+        if self.trim is not None and commands is not None:
+            fired_trim = self.trim.update(commands()) > self.trim_threshold
+            if fired_trim and self._trim_hit is None:
+                self._trim_hit = (self.trim.motor, self.trim.confidence)
+        fired = fired_ae or fired_cls or fired_trim
         if self.state == NORMAL:
             if not fired:
                 return []
@@ -234,6 +259,8 @@ class Decider:
             self._trigger_usec = time_usec
             recent = (*self._recent, *self._recent_cls, *self._recent_slow, *self._recent_thrust)
             firsts = [t for a, t in recent if a]
+            if fired_trim:
+                firsts.append(time_usec)
             self._first_above_usec = min(firsts)
             self._above_run = 0
             self._below_run = 0
@@ -257,6 +284,12 @@ class Decider:
                     self._named = cls
                     events.append(self._event("fault", time_usec, score, cls.kind, cls, conf))
                     self._alerted = True
+            elif self._trim_hit is not None and not self._alerted:
+                motor, tconf = self._trim_hit  # the classifier names nothing: the trim's motor
+                tcls = FaultClass("partial", (motor,))
+                self._named = tcls
+                events.append(self._event("fault", time_usec, score, "partial", tcls, tconf))
+                self._alerted = True
             elif not self._alerted:
                 vetoed = best == self._none and conf >= cfg.veto_confidence
                 if fired_ae and (self._above_run >= cfg.persist_windows or not (vetoed or within)):

@@ -235,6 +235,12 @@ class Pipeline:
                 memo.append(b.log_probabilities(x)[0])
             return memo[0]
 
-        events = self.decider.step(t_usec, score, classify, x, calm, due, drop)  # x: the namer's
+        commands = None  # the rows this window added, for the trim trigger (fdid.trim)
+        if b.trim_threshold is not None:
+            fresh = min(b.stride, self._rows)  # after a gap: only the fresh rows, never the pad
+            commands = lambda: b.new_commands(rows[None, -fresh:])[0]  # noqa: E731
+        events = self.decider.step(
+            t_usec, score, classify, x, calm, due, drop, commands
+        )  # x: the namer's handle
         path = "outputs" if self.needs_outputs else "imu"  # which models decided
         return [replace(e, detail={**e.detail, "path": path}) for e in events]

@@ -162,6 +162,7 @@ def choose_trigger_thresholds(
     rule: str | None = None,
     floors: dict[str, float] | None = None,
     drops: list[np.ndarray] | None = None,
+    trims: list[np.ndarray] | None = None,
 ) -> dict[str, object]:
     """Each trigger's threshold from normal flight, debounced as the Decider debounces, for an
     equal share of ``decision.target_false_alarms_per_hour``: ``detector_scores`` (one array per
@@ -169,7 +170,9 @@ def choose_trigger_thresholds(
     of every window, per run; None: no classifier trigger). ``rule`` overrides the decision's;
     ``floors`` (``threshold``, ``fault_threshold``, ``slow_threshold``, ``thrust_threshold``) are
     lowest values allowed; ``drops`` (the thrust drop of every window, per run, as ``evidence``;
-    None: no thrust trigger) counts only where the evidence is above ``thrust_evidence``.
+    None: no thrust trigger) counts only where the evidence is above ``thrust_evidence``;
+    ``trims`` (the command trim after every window, per run, :mod:`fdid.trim`; None: no trim
+    trigger).
     Returns the manifest's entries: each threshold and, under ``<name>_choice``, how it was
     reached (:class:`ThresholdChoice` as a dict)."""
     d = decision
@@ -177,7 +180,8 @@ def choose_trigger_thresholds(
     classifier = d.classifier_trigger and evidence is not None
     slow = classifier and d.slow_debounce_n > 0
     thrust = classifier and d.thrust_trigger and drops is not None
-    budget = d.target_false_alarms_per_hour / (1 + classifier + slow + thrust)
+    trim = d.trim_trigger and trims is not None
+    budget = d.target_false_alarms_per_hour / (1 + classifier + slow + thrust + trim)
     floors = floors or {}
 
     def choose(key: str, series: list[np.ndarray]) -> None:
@@ -190,8 +194,11 @@ def choose_trigger_thresholds(
 
     out: dict[str, object] = {}
     choose("threshold", [debounced(s, d.debounce_n, d.debounce_m) for s in detector_scores])
-    for key in ("fault_threshold", "slow_threshold", "thrust_threshold"):
+    for key in ("fault_threshold", "slow_threshold", "thrust_threshold", "trim_threshold"):
         out[key], out[f"{key}_choice"] = None, None
+    if trim:
+        assert trims is not None
+        choose("trim_threshold", [np.asarray(r, np.float64) for r in trims])
     if classifier:
         assert evidence is not None
         choose(

@@ -236,6 +236,7 @@ def _calibrate(
         "fast": bundle.fault_threshold,
         "slow": bundle.slow_threshold,
         "thrust": bundle.thrust_threshold,
+        "trim": bundle.trim_threshold,
     }
     section = rep.bundle_section(label, dest, fit, thr, held, target, bundle)
     section["left_out"] = left

@@ -55,6 +55,7 @@ class FlightRuns:
     logp: np.ndarray | None = None  # (N, K) the classifier's log-probabilities
     gate: np.ndarray | None = None  # (K, F) gate features of every GATE_EVERY-th normal window
     drops: np.ndarray | None = None  # (N,) thrust drops (fdid.thrust), for a thrust trigger
+    trims: list[np.ndarray] | None = None  # the trim of each run's windows (fdid.trim)
 
     @property
     def name(self) -> str:
@@ -82,7 +83,8 @@ def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     runs, seconds = flight.normal_run_index(t, bundle.window)
     drops = bundle.drops(x) if bundle.thrust_threshold is not None else None
-    return FlightRuns(flight, x, runs, seconds / 3600.0, drops=drops)
+    trims = [bundle.trims(x[r]) for r in runs] if bundle.trim_threshold is not None else None
+    return FlightRuns(flight, x, runs, seconds / 3600.0, drops=drops, trims=trims)
 
 
 def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
@@ -137,10 +139,14 @@ def fit_parts(
     if bundle.thrust_threshold is not None:
         floors["thrust_threshold"] = bundle.thrust_threshold
         drops = [f.drops[r] for f in flights for r in f.runs]  # type: ignore[index]
+    trims = None
+    if bundle.trim_threshold is not None:
+        floors["trim_threshold"] = bundle.trim_threshold
+        trims = [t for f in flights for t in f.trims]  # type: ignore[union-attr]
     if below_base:  # the vehicle's alone, but never a trigger on a classifier that doubts it
         floors = {k: MIN_EVIDENCE for k in ("fault_threshold", "slow_threshold") if k in floors}
     thresholds = choose_trigger_thresholds(
-        scores, evidence, hours, decision, rule, floors, drops=drops
+        scores, evidence, hours, decision, rule, floors, drops=drops, trims=trims
     )
     limits, share = None, None
     level = _gate_level(bundle)
@@ -163,6 +169,7 @@ def calibrated(bundle: Bundle, fit: Fit) -> Bundle:
         fault_threshold=None if t["fault_threshold"] is None else float(t["fault_threshold"]),  # type: ignore[arg-type]
         slow_threshold=None if t["slow_threshold"] is None else float(t["slow_threshold"]),  # type: ignore[arg-type]
         thrust_threshold=None if t["thrust_threshold"] is None else float(t["thrust_threshold"]),  # type: ignore[arg-type]
+        trim_threshold=None if t["trim_threshold"] is None else float(t["trim_threshold"]),  # type: ignore[arg-type]
         gate_limits=fit.gate_limits,
     )
 
@@ -227,6 +234,8 @@ def _held_out(b: Bundle, fr: FlightRuns, o: FlightOutcome) -> HeldOut:
             peaks["thrust"] = _peak(
                 debounced(thrust, d.thrust_debounce_n, d.thrust_debounce_m), b.thrust_threshold
             )
+    if b.trim_threshold is not None and fr.trims is not None:
+        peaks["trim"] = max((_peak(t, b.trim_threshold) for t in fr.trims), default=0.0)
     above_s = float(np.sum(o.detection[normal] > 1.0)) * b.stride / b.rate_hz
     return HeldOut(fr.name, fr.hours, o.false_alarms, peaks, above_s, above_s >= FAULT_LIKE_S)
 

@@ -21,6 +21,7 @@ TRIGGERS = (
     ("fast", "fault_threshold"),
     ("slow", "slow_threshold"),
     ("thrust", "thrust_threshold"),
+    ("trim", "trim_threshold"),
 )
 
 

@@ -22,7 +22,7 @@ def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any])
     det["mahalanobis_inv_cov"] = fit.scorer.inv_cov_.tolist()
     det["threshold"], det["threshold_choice"] = t["threshold"], t["threshold_choice"]
     cl = m["classifier"]
-    for key in ("fault_threshold", "slow_threshold", "thrust_threshold"):
+    for key in ("fault_threshold", "slow_threshold", "thrust_threshold", "trim_threshold"):
         if key in cl or t[key] is not None:
             cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
     if fit.gate_limits is not None:
@@ -55,5 +55,6 @@ def base_entry(base: Bundle, given: str) -> dict[str, Any]:
             "fast": base.fault_threshold,
             "slow": base.slow_threshold,
             **({"thrust": base.thrust_threshold} if base.thrust_threshold is not None else {}),
+            **({"trim": base.trim_threshold} if base.trim_threshold is not None else {}),
         },
     }

@@ -95,6 +95,7 @@ def evaluate_flight(
     scores = bundle.scorer.score(errors) if len(errors) else np.zeros(0)
     detection = detection_score(bundle, scores, logp)
     drops = bundle.drops(x)
+    commands = bundle.new_commands(x) if bundle.trim_threshold is not None else None
     calm = bundle.calm(xn)
     if bundle.thrust_threshold is not None:  # as the daemon: never calm past the thrust trigger
         calm &= drops <= bundle.thrust_threshold
@@ -123,8 +124,9 @@ def evaluate_flight(
         skip = bool(calm[i]) and decider.gate_active  # as the daemon: no model on a calm window
         s = float(scores[i]) if due and not skip else None
         step = decider.step(
-            int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due, lambda i=i: drops[i]
-        )
+            int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due, lambda i=i: drops[i],
+            lambda i=i: commands[i],
+        )  # fmt: skip
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
         for e in step:

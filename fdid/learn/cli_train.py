@@ -70,6 +70,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="threads for torch and ONNX Runtime (default: the recipe's threads, 2); results "
         "depend on it",
     )
+    p.add_argument(
+        "--torch-seed",
+        type=int,
+        metavar="N",
+        help="the networks' initialisation and batch order (default: the recipe's torch_seed, "
+        "else its seed); the flights' split and windows stay the recipe's: another classifier to "
+        "average with (fdid average)",
+    )
     p.add_argument("--workers", type=int, default=None, help="decoding processes (default: all)")
 
 
@@ -87,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
         if args.threads < 1:
             raise ConfigError("--threads must be ≥ 1")
         cfg = dataclasses.replace(cfg, threads=args.threads)
+    if args.torch_seed is not None:
+        cfg = dataclasses.replace(cfg, torch_seed=args.torch_seed)
     if args.teacher and args.thresholds_only:
         raise ConfigError("--teacher trains a classifier; --thresholds-only trains nothing")
     teacher = Teacher(Path(args.teacher), cfg) if args.teacher else None

@@ -157,6 +157,14 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
                 if cfg.decision.thrust_trigger
                 else {}
             ),
+            **(
+                {
+                    "trim_threshold": state.get("trim_threshold"),
+                    "trim_threshold_choice": state.get("trim_threshold_choice"),
+                }
+                if cfg.decision.trim_trigger
+                else {}
+            ),
         },
         **({"namer": _namer_entry(namer, state)} if namer is not None else {}),
         "training": {

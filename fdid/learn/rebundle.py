@@ -26,7 +26,7 @@ from fdid.learn.infer import OrtScorer
 from fdid.learn.train import thresholds_from_scorers
 
 log = logging.getLogger(__name__)
-TRIGGERS = ("fault_threshold", "slow_threshold", "thrust_threshold")
+TRIGGERS = ("fault_threshold", "slow_threshold", "thrust_threshold", "trim_threshold")
 
 
 def is_bundle(path: Path) -> bool:
@@ -95,8 +95,9 @@ def rethreshold_bundle(
     cl = m["classifier"]
     for key in TRIGGERS:
         cl[key], cl[f"{key}_choice"] = t[key], t[f"{key}_choice"]
-    if t["thrust_threshold"] is None:  # as export writes it: only for a bundle that has one
-        del cl["thrust_threshold"], cl["thrust_threshold_choice"]
+    for key in ("thrust_threshold", "trim_threshold"):  # as export writes them: only for a
+        if t[key] is None:  # bundle that has that trigger
+            del cl[key], cl[f"{key}_choice"]
     if "gate" in m["classifier"]:
         log.warning("the model gate was chosen for the previous thresholds: run fdid gate again")
     m["training"]["thresholds_only"] = {"from": str(src), "command": command, "before": before}

@@ -32,6 +32,8 @@ from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.thrust import WindowDrop
+from fdid.trim import OUTPUTS as TRIM_OUTPUTS
+from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
@@ -276,10 +278,19 @@ def thresholds_from_scorers(
             d.thrust_drop(), channel_indices(cfg.data.channels), cfg.data.window, cfg.data.rate_hz
         )
         drops = [drop(x) for x in flights]
-    out = choose_trigger_thresholds(scores, ev, hours, d, drops=drops)
+    trims = None
+    if d.trim_trigger:  # raw windows, one decision per run, as the daemon computes it
+        cols = channel_indices(cfg.data.channels)
+        tcols = [cols.index(c) for c in TRIM_OUTPUTS]
+        trims = [
+            trim_series(new_rows(x, cfg.data.stride, tcols), d.trim_tau_s, cfg.data.rate_hz)
+            for x in flights
+        ]
+    out = choose_trigger_thresholds(scores, ev, hours, d, drops=drops, trims=trims)
     for key, name in (("threshold", "detector"), ("fault_threshold", "classifier trigger"),
                       ("slow_threshold", "slow trigger"),
-                      ("thrust_threshold", "thrust trigger")):  # fmt: skip
+                      ("thrust_threshold", "thrust trigger"),
+                      ("trim_threshold", "trim trigger")):  # fmt: skip
         c = out[f"{key}_choice"]
         if c is not None:
             log.info(
