@@ -65,3 +65,24 @@ def test_average_refuses_other_inputs(tmp_path: Path):
         write_average(BASE, [member], tmp_path / "avg", "test")
     with pytest.raises(BundleError, match="folder of its own"):
         write_average(BASE, [member], member, "test")
+
+
+def test_without_the_base_the_members_classifiers_replace_its_own(tmp_path: Path):
+    """``--without-base``: one member alone is that member's classifier (under its own
+    normalisation), the rest of the bundle the base's."""
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    base = load_bundle(BASE)
+    norm = base.manifest["normalisation"]
+    other = {"mean": [v - 0.2 for v in norm["mean"]], "std": [v * 1.3 for v in norm["std"]]}
+    member = load_bundle(_member(tmp_path, normalisation=other))
+    m = write_average(BASE, [member.path], tmp_path / "only", "test", include_base=False)
+    assert [e["bundle"] for e in m["classifier"]["members"]] == [str(member.path)]
+    got = load_bundle(tmp_path / "only")
+    raw = np.random.default_rng(5).normal(size=(8, base.window, len(base.channels)))
+    raw = raw * base.normaliser.std + base.normaliser.mean
+    want = member.log_probabilities(member.normaliser.apply(raw))
+    assert np.allclose(got.log_probabilities(got.normaliser.apply(raw)), want, atol=2e-4)
+    assert got.manifest["normalisation"] == base.manifest["normalisation"]
+    with pytest.raises(BundleError, match="needs a member"):
+        write_average(BASE, [], tmp_path / "none", "test", include_base=False)

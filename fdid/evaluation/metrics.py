@@ -61,6 +61,7 @@ def summarise(outcomes: list[FlightOutcome]) -> dict:
             "flights": len(partial),
             "detected": sum(o.first_alert_usec is not None for o in partial),
             "motor_named": sum(_motor_right(o) for o in partial),
+            "first_alert_named_right": sum(_first_right(o) for o in partial),
             "delay_ms_median": _pct([o.delay_ms for o in partial if o.delay_ms is not None], 50),
         },
         "partial_all": _partial_by_factor([o for o in outcomes if o.cls.kind == "partial"]),
@@ -183,6 +184,12 @@ def _motor_right(o: FlightOutcome) -> bool:
     return name in (o.cls.name, "M" + o.cls.name[1:])
 
 
+def _first_right(o: FlightOutcome) -> bool:
+    """A partial loss whose first identification, whenever it came (the trim trigger names a
+    mild one seconds after onset), names its motor."""
+    return o.first_ident in (o.cls.name, "M" + o.cls.name[1:])
+
+
 def _ident(loss: list[FlightOutcome]) -> dict:
     truth = [o.cls.name for o in loss]
     res: dict = {
@@ -214,6 +221,8 @@ def _partial_by_factor(partial: list[FlightOutcome]) -> list[dict]:
                 "flights": len(g),
                 "detected": sum(o.first_alert_usec is not None for o in g),
                 "motor_named": sum(_motor_right(o) for o in g),
+                "first_alert_named_right": sum(_first_right(o) for o in g),
+                "delay_ms_median": _pct([o.delay_ms for o in g if o.delay_ms is not None], 50),
             }
         )
     return rows

@@ -229,10 +229,12 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
         f"≥ 50 % of one motor's thrust lost: {p['detected']}/{p['flights']} detected, motor named "
         f"in {p['motor_named']}/{p['flights']} (median delay {_fmt(p['delay_ms_median'])} ms).",
         "",
-        "| thrust factor | flights | detected | motor named |",
-        "|---|---|---|---|",
+        "| thrust factor | flights | detected | motor named at +500 ms | first alert's motor "
+        "right | median delay |",
+        "|---|---|---|---|---|---|",
         *[
-            f"| {r['thrust_factor']} | {r['flights']} | {r['detected']} | {r['motor_named']} |"
+            f"| {r['thrust_factor']} | {r['flights']} | {r['detected']} | {r['motor_named']} | "
+            f"{r.get('first_alert_named_right', '-')} | {_fmt(r.get('delay_ms_median'))} ms |"
             for r in s["partial_all"]
         ],
         "",

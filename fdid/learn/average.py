@@ -86,9 +86,12 @@ def average_graph(models: list[Any], affines: list[tuple | None]) -> Any:
     return model
 
 
-def write_average(base: Path, members: list[Path], out: Path, command: str) -> dict[str, Any]:
+def write_average(
+    base: Path, members: list[Path], out: Path, command: str, include_base: bool = True
+) -> dict[str, Any]:
     """Write ``out``: ``base`` with its classifier averaged with the ``members``' (bundles of the
-    same inputs and classes); returns the new manifest. A BundleError saying what differs."""
+    same inputs and classes), or replaced by the members' average when not ``include_base``;
+    returns the new manifest. A BundleError saying what differs."""
     import onnx
 
     base, out = Path(base), Path(out)
@@ -103,9 +106,14 @@ def write_average(base: Path, members: list[Path], out: Path, command: str) -> d
             differ.append("classes")
         if differ:
             raise BundleError(f"{o.path}: other {', '.join(differ)} than {base}: not averaged")
+    if not include_base and not others:
+        raise BundleError("an average without the base's classifier needs a member")
     files = [b.path / bm["classifier"]["file"]] + [o.path / o.manifest["classifier"]["file"]
                                                    for o in others]  # fmt: skip
     affines = [None] + [_affine(bm["normalisation"], o.manifest["normalisation"]) for o in others]
+    sources, loaded = [base, *members], [b, *others]
+    if not include_base:
+        files, affines, sources, loaded = files[1:], affines[1:], sources[1:], loaded[1:]
     model = average_graph([onnx.load(str(f)) for f in files], affines)
     m = json.loads(json.dumps(bm))
     shutil.copytree(b.path, out, dirs_exist_ok=True)
@@ -115,7 +123,7 @@ def write_average(base: Path, members: list[Path], out: Path, command: str) -> d
     m["classifier"]["members"] = [
         {"bundle": str(p), "sha256": sha256_file(f),
          "training": x.manifest.get("training", {}).get("command")}
-        for p, f, x in zip([base, *members], files, [b, *others], strict=True)
+        for p, f, x in zip(sources, files, loaded, strict=True)
     ]  # fmt: skip
     m["training"]["averaged"] = {"command": command, "thresholds": "the base's: choose again"}
     (out / MANIFEST).write_text(json.dumps(m, indent=1) + "\n")

@@ -21,13 +21,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a bundle of the same inputs and classes whose classifier joins the "
                    "average (repeat for more)")  # fmt: skip
     p.add_argument("--out", required=True, metavar="DIR", help="bundle folder to write")
+    p.add_argument("--without-base", action="store_true",
+                   help="average the members' classifiers only; the base gives the rest (its "
+                   "detector, normalisation, namer): e.g. several smaller classifiers in place "
+                   "of the base's one")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     from fdid.learn.average import write_average
 
     m = write_average(Path(args.models), [Path(p) for p in args.member], Path(args.out),
-                      args.command_line)  # fmt: skip
+                      args.command_line, include_base=not args.without_base)  # fmt: skip
     n = len(m["classifier"]["members"])
     log.info("%s: the average of %d classifiers; its thresholds are still the base's", args.out, n)
     log.warning(
