@@ -142,6 +142,8 @@ class Pipeline:
         self._since_window = -1  # -1 until the first window since the start or the last gap
         self._last_score: float | None = None
         self._skipped: tuple[int, int] | None = None  # the window the latest push did not run
+        # the motor commands' columns, for a bundle with the trim trigger (fdid.trim)
+        self._trim_cols = b.trim_columns if b.trim_threshold is not None else None
 
     def push(
         self, sample: ImuSample, motors: tuple[float, ...] | None = None, infer: bool = True
@@ -236,9 +238,9 @@ class Pipeline:
             return memo[0]
 
         commands = None  # the rows this window added, for the trim trigger (fdid.trim)
-        if b.trim_threshold is not None:
+        if self._trim_cols is not None:
             fresh = min(b.stride, self._rows)  # after a gap: only the fresh rows, never the pad
-            commands = lambda: b.new_commands(rows[None, -fresh:])[0]  # noqa: E731
+            commands = lambda: rows[-fresh:, self._trim_cols]  # noqa: E731
         events = self.decider.step(
             t_usec, score, classify, x, calm, due, drop, commands
         )  # x: the namer's handle

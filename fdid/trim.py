@@ -40,30 +40,39 @@ class TrimFilter:
             raise ValueError("the trim needs tau_s > 0 and a positive rate")
         self.tau_s = tau_s
         self._a = _alpha(tau_s, rate_hz)
-        self.state = np.zeros(4)
+        self._s = [0.0, 0.0, 0.0, 0.0]  # plain floats: a window's update is a few µs
+
+    @property
+    def state(self) -> np.ndarray:
+        """(4,) each motor's filtered deviation from the four's mean."""
+        return np.array(self._s)
 
     def update(self, commands: np.ndarray) -> float:
         """(R, 4) the new rows' commands → the trim after them."""
-        a, s = self._a, self.state
-        for row in np.asarray(commands, np.float64):
-            if np.isnan(row).any():
+        a, s = self._a, self._s
+        for c0, c1, c2, c3 in np.asarray(commands, np.float64).tolist():
+            m = (c0 + c1 + c2 + c3) * 0.25
+            if m != m:  # a missing command (NaN): the row is skipped
                 continue
-            s += a * ((row - row.mean()) - s)
-        return float(s.max())
+            s[0] += a * (c0 - m - s[0])
+            s[1] += a * (c1 - m - s[1])
+            s[2] += a * (c2 - m - s[2])
+            s[3] += a * (c3 - m - s[3])
+        return max(s)
 
     @property
     def motor(self) -> int:
         """The motor (1-4) whose command stands highest."""
-        return int(np.argmax(self.state)) + 1
+        return self._s.index(max(self._s)) + 1
 
     @property
     def confidence(self) -> float:
         """How much the pattern is one motor alone above the others: the cosine between the
         filtered deviations and that motor's ideal pattern (1: the other three equal)."""
-        norm = float(np.linalg.norm(self.state))
+        norm = math.sqrt(sum(v * v for v in self._s))
         if norm == 0.0:
             return 0.0
-        return max(0.0, min(1.0, float(self.state.max()) / (norm * SQRT_3_4)))
+        return max(0.0, min(1.0, max(self._s) / (norm * SQRT_3_4)))
 
 
 def trim_series(new_rows: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarray:
