@@ -163,6 +163,7 @@ def choose_trigger_thresholds(
     floors: dict[str, float] | None = None,
     drops: list[np.ndarray] | None = None,
     trims: list[np.ndarray] | None = None,
+    trim_hours: float | None = None,
 ) -> dict[str, object]:
     """Each trigger's threshold from normal flight, debounced as the Decider debounces, for an
     equal share of ``decision.target_false_alarms_per_hour``: ``detector_scores`` (one array per
@@ -172,7 +173,8 @@ def choose_trigger_thresholds(
     lowest values allowed; ``drops`` (the thrust drop of every window, per run, as ``evidence``;
     None: no thrust trigger) counts only where the evidence is above ``thrust_evidence``;
     ``trims`` (the command trim after every window, per run, :mod:`fdid.trim`; None: no trim
-    trigger).
+    trigger) over ``trim_hours`` of normal flight (default ``hours``: the trim needs no network,
+    so its threshold may be placed on more flight than the others').
     Returns the manifest's entries: each threshold and, under ``<name>_choice``, how it was
     reached (:class:`ThresholdChoice` as a dict)."""
     d = decision
@@ -184,8 +186,8 @@ def choose_trigger_thresholds(
     budget = d.target_false_alarms_per_hour / (1 + classifier + slow + thrust + trim)
     floors = floors or {}
 
-    def choose(key: str, series: list[np.ndarray]) -> None:
-        c = select_threshold(series, hours, budget, rule=rule)
+    def choose(key: str, series: list[np.ndarray], h: float = hours) -> None:
+        c = select_threshold(series, h, budget, rule=rule)
         floor = floors.get(key)
         if floor is not None and floor > c.threshold:
             n = int(sum(len(alarm_onsets(s, floor)) for s in series))
@@ -198,7 +200,8 @@ def choose_trigger_thresholds(
         out[key], out[f"{key}_choice"] = None, None
     if trim:
         assert trims is not None
-        choose("trim_threshold", [np.asarray(r, np.float64) for r in trims])
+        th = hours if trim_hours is None else trim_hours
+        choose("trim_threshold", [np.asarray(r, np.float64) for r in trims], th)
     if classifier:
         assert evidence is not None
         choose(

@@ -118,3 +118,40 @@ def test_replay_and_eval_name_the_partial_loss_at_the_same_window(
     # first window, its filter skipping the stale rows: a few rows more, a few windows sooner
     assert abs(batch[0].time_usec - first["time_usec"]) <= 10 * b.stride / b.rate_hz * 1e6
     assert np.isfinite(batch[0].confidence) and batch[0].confidence > 0.8
+
+
+def test_trim_threshold_data_places_only_the_trim_threshold(
+    trim_bundle: Path, tiny_campaign: Path, tiny_outputs_bundle: Path, tmp_path: Path
+):
+    from firmware_sim.campaign import CampaignSpec, run_campaign
+
+    more = tmp_path / "more"  # normal flights for the trim's threshold alone
+    run_campaign(CampaignSpec(flights=2, seed=4346, duration_s=10.0, kinds=("none",)), more,
+                 workers=1, progress=False)  # fmt: skip
+    recipe = trim_bundle.parent / "trim.yaml"
+    out = tmp_path / "wide"
+    args = ["train", "--data", str(tiny_campaign), "--workers", "1", "--config", str(recipe)]
+    again = ["--thresholds-only", str(tiny_outputs_bundle), "--trim-threshold-data", str(more)]
+    assert main([*args, "--out", str(out), *again]) == 0
+    a = json.loads((trim_bundle / MANIFEST).read_text())
+    b = json.loads((out / MANIFEST).read_text())
+    for key in ("fault_threshold", "slow_threshold"):  # the networks' thresholds as they were
+        assert b["classifier"][key] == a["classifier"][key]
+    assert b["detector"]["threshold"] == a["detector"]["threshold"]
+    ta, tb = a["classifier"]["trim_threshold_choice"], b["classifier"]["trim_threshold_choice"]
+    assert tb["normal_hours"] > ta["normal_hours"] + 15 / 3600  # the new flights' hours added
+    assert b["classifier"]["trim_threshold"] >= a["classifier"]["trim_threshold"]
+    assert b["training"]["flights"]["trim_threshold"] == 2
+    assert any("seed=4346" in d for d in b["training"]["data"])
+    # a recipe without the trim trigger has no use for them: a usage error (exit 2)
+    plain = tiny_outputs_bundle.parent / "recipe.yaml"
+    bad = [
+        "train",
+        "--data",
+        str(tiny_campaign),
+        "--config",
+        str(plain),
+        "--out",
+        str(tmp_path / "x"),
+    ]
+    assert main([*bad, *again]) == 2

@@ -40,6 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "place them for a low false-alarm rate; the networks do not change)",
     )
     p.add_argument(
+        "--trim-threshold-data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="campaign of normal flights used only to place the trim trigger's threshold (it "
+        "runs no network, so many more hours cost little); needs decision.trim_trigger",
+    )
+    p.add_argument(
         "--namer-data",
         action="append",
         default=[],
@@ -100,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
     if args.teacher and args.thresholds_only:
         raise ConfigError("--teacher trains a classifier; --thresholds-only trains nothing")
     teacher = Teacher(Path(args.teacher), cfg) if args.teacher else None
+    if args.trim_threshold_data and not cfg.decision.trim_trigger:
+        raise ConfigError("--trim-threshold-data places the trim trigger's threshold: the recipe "
+                          "has no trim trigger (decision.trim_trigger: true)")  # fmt: skip
     t0 = time.monotonic()
     if keep_freed_memory():  # 20-30 % off each epoch here, same numbers (fdid/learn/allocator.py)
         log.info("allocator: freed memory stays in the heap (glibc), for speed; results unchanged")
@@ -112,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         ]
 
     flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
+    trim_only = load(args.trim_threshold_data)
     namer_only = [] if args.thresholds_only else load(args.namer_data)  # its namer is kept
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
@@ -121,15 +133,17 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.thresholds_only and is_bundle(Path(args.thresholds_only)):
         src, out = Path(args.thresholds_only), Path(args.out)
-        rethreshold_bundle(src, flights, cfg, val_only, thr_only, out, args.command_line)
+        rethreshold_bundle(src, flights, cfg, val_only, thr_only, out, args.command_line, trim_only)
         log.info("bundle written to %s in %.1f s", out, time.monotonic() - t0)
         return 0
     if args.thresholds_only:
-        result = rethreshold(Path(args.thresholds_only), flights, cfg, val_only, thr_only)
+        result = rethreshold(
+            Path(args.thresholds_only), flights, cfg, val_only, thr_only, trim_only
+        )
     else:
-        result = train(flights, cfg, val_only, thr_only, namer_only, teacher)
+        result = train(flights, cfg, val_only, thr_only, namer_only, teacher, trim_only)
     out = Path(args.out)
-    data = {f.campaign for f in flights + val_only + thr_only + namer_only}
+    data = {f.campaign for f in flights + val_only + thr_only + namer_only + trim_only}
     data |= set(result.state.get("thresholds_only", {}).get("trained_by", {}).get("data", []))
     meta = {
         "command": args.command_line,

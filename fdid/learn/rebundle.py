@@ -41,6 +41,7 @@ def rethreshold_bundle(
     threshold_only: list[FlightData],
     out: Path,
     command: str,
+    trim_only: list[FlightData] | None = None,
 ) -> dict[str, Any]:
     """Write ``out``: the bundle at ``src`` with ``cfg``'s decision settings and its thresholds
     chosen again; returns the new manifest. ConfigError / DataError when the recipe or the
@@ -84,7 +85,7 @@ def rethreshold_bundle(
     c = b.manifest["classifier"]
     log_probs = OrtScorer.from_file(src / c["file"], len(b.classes), cfg.threads)
     t = thresholds_from_scorers(
-        errors, log_probs, b.scorer, b.normaliser, val_f + list(threshold_only), cfg
+        errors, log_probs, b.scorer, b.normaliser, val_f + list(threshold_only), cfg, trim_only
     )
     before = {"threshold": b.threshold, **{k: c.get(k) for k in TRIGGERS}}
     m["decision"] = dict(cfg.decision.__dict__)
@@ -101,8 +102,11 @@ def rethreshold_bundle(
     if "gate" in m["classifier"]:
         log.warning("the model gate was chosen for the previous thresholds: run fdid gate again")
     m["training"]["thresholds_only"] = {"from": str(src), "command": command, "before": before}
-    m["training"]["data"] = sorted(known | set(added))
+    trim_data = {f.campaign for f in trim_only or []}
+    m["training"]["data"] = sorted(known | set(added) | trim_data)
     m["training"]["flights"]["threshold"] = len(threshold_only)
+    if trim_only:
+        m["training"]["flights"]["trim_threshold"] = len(trim_only)
     write_derived_bundle(b.path, m, out)
     after = {k: t[k] for k in before}
     log.info("thresholds before %s, now %s", _fmt(before), _fmt(after))

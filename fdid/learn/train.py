@@ -244,6 +244,7 @@ def choose_thresholds(
     net: Dclnn,
     normal_flights: list[FlightData],
     cfg: TrainConfig,
+    trim_flights: list[FlightData] | None = None,
 ) -> dict[str, Any]:
     """Each trigger's threshold on the normal windows of the validation and threshold flights
     (at the daemon's stride, one run per airborne span, see ``threshold_windows``), scored as
@@ -251,7 +252,7 @@ def choose_thresholds(
     debounced as the Decider debounces, for an equal share of the false-alarm target. The
     checkpoint state's threshold entries."""
     errors, log_probs = OrtScorer(ae, cfg.threads), OrtScorer(net, cfg.threads)
-    return thresholds_from_scorers(errors, log_probs, maha, norm, normal_flights, cfg)
+    return thresholds_from_scorers(errors, log_probs, maha, norm, normal_flights, cfg, trim_flights)
 
 
 def thresholds_from_scorers(
@@ -261,6 +262,7 @@ def thresholds_from_scorers(
     norm: Normaliser,
     normal_flights: list[FlightData],
     cfg: TrainConfig,
+    trim_flights: list[FlightData] | None = None,
 ) -> dict[str, Any]:
     """:func:`choose_thresholds` with the networks already as scorers (a checkpoint's, or an
     exported bundle's files: ``fdid train --thresholds-only BUNDLE``)."""
@@ -278,15 +280,19 @@ def thresholds_from_scorers(
             d.thrust_drop(), channel_indices(cfg.data.channels), cfg.data.window, cfg.data.rate_hz
         )
         drops = [drop(x) for x in flights]
-    trims = None
+    trims, trim_hours = None, hours
     if d.trim_trigger:  # raw windows, one decision per run, as the daemon computes it
         cols = channel_indices(cfg.data.channels)
         tcols = [cols.index(c) for c in TRIM_OUTPUTS]
+        more, more_hours = threshold_windows(list(trim_flights or []), cfg.data, cfg.data.stride)
         trims = [
             trim_series(new_rows(x, cfg.data.stride, tcols), d.trim_tau_s, cfg.data.rate_hz)
-            for x in flights
+            for x in flights + [x for x in more if len(x)]
         ]
-    out = choose_trigger_thresholds(scores, ev, hours, d, drops=drops, trims=trims)
+        trim_hours = hours + more_hours
+    out = choose_trigger_thresholds(
+        scores, ev, hours, d, drops=drops, trims=trims, trim_hours=trim_hours
+    )
     for key, name in (("threshold", "detector"), ("fault_threshold", "classifier trigger"),
                       ("slow_threshold", "slow trigger"),
                       ("thrust_threshold", "thrust trigger"),
@@ -299,7 +305,7 @@ def thresholds_from_scorers(
                 c["threshold"],
                 c["empirical"],
                 c["extrapolated"],
-                hours,
+                c["normal_hours"],
             )
     n = sum(len(x) for x in flights)
     log.info("thresholds: %d validation windows scored in %.0f s", n, time.monotonic() - t0)
@@ -331,6 +337,7 @@ def train(
     threshold_only: list[FlightData] | None = None,
     namer_only: list[FlightData] | None = None,
     teacher: Teacher | None = None,
+    trim_only: list[FlightData] | None = None,
 ) -> TrainResult:
     """Both networks, the Mahalanobis model and the thresholds, from campaign flights;
     ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only,
@@ -338,7 +345,8 @@ def train(
     place the thresholds for a low false-alarm rate without changing the networks;
     ``namer_only`` flights (faulty flights, split by flight as well) only for the partial-loss
     namer, trained last (``cfg.namer``). With a ``teacher`` the classifier learns its
-    probabilities beside the labels (``cfg.distil``, :mod:`fdid.learn.distil`)."""
+    probabilities beside the labels (``cfg.distil``, :mod:`fdid.learn.distil`). ``trim_only``
+    normal flights place only the trim trigger's threshold (no network needs them)."""
     seed_everything(cfg.net_seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
@@ -419,7 +427,9 @@ def train(
             metric=metric,
         )
     # --- thresholds on validation normal flights, at the daemon's stride ----------------------
-    thresholds = choose_thresholds(ae, maha, norm, net, val_f + list(threshold_only or []), cfg)
+    thresholds = choose_thresholds(
+        ae, maha, norm, net, val_f + list(threshold_only or []), cfg, trim_only
+    )
     # --- the partial-loss namer, last: the networks above are as they would be without it -----
     namer, namer_info = None, {}
     namer_train, namer_val = split_flights(list(namer_only or []), dc.val_fraction, cfg.seed)
@@ -438,6 +448,7 @@ def train(
             "train": sorted(f"{f.campaign}/{f.name}" for f in train_f),
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
             "threshold": sorted(f"{f.campaign}/{f.name}" for f in threshold_only or []),
+            "trim_threshold": sorted(f"{f.campaign}/{f.name}" for f in trim_only or []),
             "namer_train": sorted(f"{f.campaign}/{f.name}" for f in namer_train),
             "namer_validation": sorted(f"{f.campaign}/{f.name}" for f in namer_val),
         },
@@ -466,6 +477,7 @@ def rethreshold(
     cfg: TrainConfig,
     val_only: list[FlightData] | None = None,
     threshold_only: list[FlightData] | None = None,
+    trim_only: list[FlightData] | None = None,
 ) -> TrainResult:
     """A checkpoint's networks, normalisation, Mahalanobis model and namer as they are, with
     the thresholds chosen again for ``cfg``'s decision settings, on the validation and threshold
@@ -497,7 +509,9 @@ def rethreshold(
     maha = Mahalanobis.from_params(
         np.asarray(state["mahalanobis_mean"]), np.asarray(state["mahalanobis_inv_cov"])
     )
-    thresholds = choose_thresholds(ae, maha, norm, net, val_f + list(threshold_only or []), cfg)
+    thresholds = choose_thresholds(
+        ae, maha, norm, net, val_f + list(threshold_only or []), cfg, trim_only
+    )
     trained_by = state.pop("meta", {})
     state.update(thresholds)
     state["thresholds_only"] = {"from": str(ckpt), "trained_by": trained_by}
