@@ -66,6 +66,8 @@ models: setup
 	$(BIN)/firmware-sim campaign --flights 240 --seed 1006 --duration 30 --kinds partial \
 		--out $(CAMPAIGNS)/train-partial
 	$(BIN)/firmware-sim campaign --flights 680 --seed 1005 --duration 30 --out $(CAMPAIGNS)/train-b
+	$(BIN)/firmware-sim campaign --flights 900 --seed 1009 --duration 120 --kinds none \
+		--out $(CAMPAIGNS)/val-normal-trim
 	$(BIN)/fdid train --data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
 		--threshold-data $(CAMPAIGNS)/val-normal-b --namer-data $(CAMPAIGNS)/train-partial \
 		--namer-data $(CAMPAIGNS)/train-b --out data/checkpoints/default
@@ -74,6 +76,7 @@ models: setup
 		--data $(CAMPAIGNS)/val-normal
 	$(BIN)/fdid train --config docs/recipes/outputs.yaml --data $(CAMPAIGNS)/train \
 		--val-data $(CAMPAIGNS)/val-normal --threshold-data $(CAMPAIGNS)/val-normal-b \
+		--trim-threshold-data $(CAMPAIGNS)/val-normal-trim \
 		--namer-data $(CAMPAIGNS)/train-partial --namer-data $(CAMPAIGNS)/train-b \
 		--out data/checkpoints/outputs
 	$(BIN)/fdid export --checkpoint data/checkpoints/outputs --out models/outputs

@@ -14,6 +14,10 @@
 #     --val-data data/campaigns/val-normal --threshold-data data/campaigns/val-normal-b \
 #     --namer-data data/campaigns/train-partial --namer-data data/campaigns/train-b \
 #     --out data/checkpoints/outputs
+# The trim trigger (fdid/trim.py; docs/learning_experiments.md §24): a motor's command held above
+# the others' for seconds, low-passed over 8 s, names a partial loss the classifier calls normal;
+# its threshold also sees the normal flights of --trim-threshold-data data/campaigns/val-normal-trim
+# (it runs no network, so 30 h more cost little; the other thresholds do not see them).
 # The shipped bundle's thresholds were chosen again for the 3-of-4 rule without retraining (the
 # networks do not depend on it): the same command with --thresholds-only data/checkpoints/outputs
 # --out data/checkpoints/outputs-r (its namer campaigns are then not read).
@@ -26,3 +30,5 @@ decision:
   fault_debounce_m: 1
   slow_debounce_n: 3
   slow_debounce_m: 4
+  trim_trigger: true
+  trim_tau_s: 8.0
