@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
 
 OUTPUTS = (9, 10, 11, 12)  # the four motor commands (fdid.windows.CHANNEL_NAMES)
 SQRT_3_4 = math.sqrt(0.75)  # |e_k - 1/4| of a pattern with one motor alone above the others
@@ -78,6 +77,8 @@ class TrimFilter:
 def trim_series(new_rows: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarray:
     """(N, R, 4) each window's new rows' commands, in order → (N,) the trim after each window,
     as :class:`TrimFilter` gives it window by window (one decision over the N windows)."""
+    from scipy.signal import lfilter  # batch work only: the daemon never loads scipy.signal
+
     rows = np.asarray(new_rows, np.float64)
     n, r = rows.shape[:2]
     if n == 0:
