@@ -174,7 +174,9 @@ def test_the_report_says_the_held_out_false_alarm_rate(calibrated):
         assert loo["false_alarms"] == sum(f["false_alarms"] for f in b["flights"])
         assert loo["per_hour_upper_95"] >= loo["per_hour"]
         assert any("minutes of normal flight" in w for w in b["warnings"])  # 3 min < 10
-        assert set(b["flights"][0]["peaks_over_threshold"]) == {"detector", "fast", "slow"}
+        # every trigger of the bundle: the outputs bundle's trim trigger too
+        want = {"detector", "fast", "slow"} | ({"trim"} if "trim" in b["thresholds"] else set())
+        assert set(b["flights"][0]["peaks_over_threshold"]) == want
     text = (out / "report.txt").read_text()
     assert "leave one flight out" in text and "left out unlabelled_loss" in text
 
