@@ -123,7 +123,6 @@ class Decider:
     ) -> None:
         self.threshold = float(threshold)
         self.trim_threshold = None if trim_threshold is None else float(trim_threshold)
-        self._rate_hz = float(rate_hz)
         self.thrust_threshold = None if thrust_threshold is None else float(thrust_threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
         self.slow_threshold = None if slow_threshold is None else float(slow_threshold)

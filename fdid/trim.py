@@ -90,9 +90,8 @@ def trim_series(new_rows: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarra
     s_ok = lfilter([a], [1.0, -(1.0 - a)], d, axis=0)  # from 0, as the streaming filter
     s = np.zeros((n * r, 4))
     # a skipped row leaves the state as it was: carry the last filtered row forward
-    idx = np.maximum.accumulate(np.where(ok, np.arange(n * r), -1))
-    have = idx >= 0
-    pos = np.cumsum(ok) - 1
+    pos = np.cumsum(ok) - 1  # each row's latest filtered row (-1: none yet, the state is 0)
+    have = pos >= 0
     s[have] = s_ok[pos[have]]
     return s.reshape(n, r, 4)[:, -1, :].max(axis=1)
 

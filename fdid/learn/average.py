@@ -108,12 +108,10 @@ def write_average(
             raise BundleError(f"{o.path}: other {', '.join(differ)} than {base}: not averaged")
     if not include_base and not others:
         raise BundleError("an average without the base's classifier needs a member")
-    files = [b.path / bm["classifier"]["file"]] + [o.path / o.manifest["classifier"]["file"]
-                                                   for o in others]  # fmt: skip
-    affines = [None] + [_affine(bm["normalisation"], o.manifest["normalisation"]) for o in others]
-    sources, loaded = [base, *members], [b, *others]
-    if not include_base:
-        files, affines, sources, loaded = files[1:], affines[1:], sources[1:], loaded[1:]
+    sources = ([base] if include_base else []) + list(members)
+    loaded = ([b] if include_base else []) + others
+    files = [x.path / x.manifest["classifier"]["file"] for x in loaded]
+    affines = [_affine(bm["normalisation"], x.manifest["normalisation"]) for x in loaded]
     model = average_graph([onnx.load(str(f)) for f in files], affines)
     m = json.loads(json.dumps(bm))
     shutil.copytree(b.path, out, dirs_exist_ok=True)

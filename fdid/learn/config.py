@@ -81,8 +81,9 @@ class NamerConfig:
 class DistilConfig:
     """Distillation (``fdid train --teacher BUNDLE``): the classifier learns the teacher bundle's
     probabilities beside the labels, on the same windows. The teacher is typically an average of
-    several classifiers (``fdid average``), whose accuracy one network of the same size can keep
-    at a third of the cost (docs/learning_experiments.md §23). Per window the loss is
+    several classifiers (``fdid average``), whose accuracy one network of the same size would
+    keep at a third of the cost (docs/learning_experiments.md §23: on dev it did not). Per
+    window the loss is
     ``(1 - weight) * CE(label) + weight * T² * CE(teacher's softmax at T, student's at T)``, each
     weighted by the label's class weight, as without a teacher."""
 

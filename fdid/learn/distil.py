@@ -2,10 +2,9 @@
 
 An average of several classifiers (``fdid average``) names faults sooner and raises fewer false
 alarms than any one of them, but costs as many networks per window. Trained on the average's
-probabilities over the same windows, one network of the shipped size can keep much of that
-(docs/learning_experiments.md §23). The teacher is an exported bundle, run by ONNX Runtime as
-the daemon runs it; its windows are normalised as the teacher was (an exact affine map from the
-student's normalisation).
+probabilities over the same windows, one network of the shipped size might keep some of that
+(docs/learning_experiments.md §23: on dev it kept none). The teacher is an exported bundle, run
+by ONNX Runtime as the daemon runs it, on the raw windows normalised as the teacher was.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from fdid.bundle import load_bundle, sha256_file
+from fdid.bundle import load_bundle
 from fdid.classes import DEFAULT_CLASSES
 from fdid.errors import BundleError
 from fdid.learn.config import DistilConfig, TrainConfig
@@ -39,9 +38,10 @@ class Teacher:
             differ.append("classes")
         if differ:
             raise BundleError(f"{path}: other {', '.join(differ)} than this recipe: not a teacher")
-        cfile = b.path / b.manifest["classifier"]["file"]
+        name = b.manifest["classifier"]["file"]
+        cfile = b.path / name
         self.path = Path(path)
-        self.sha256 = sha256_file(cfile)
+        self.sha256 = b.manifest["files"][name]  # load_bundle checked it against the file
         self.norm = Normaliser.from_dict(b.manifest["normalisation"])
         self.temperature = cfg.distil.temperature
         self._scorer = OrtScorer.from_file(cfile, len(b.classes), cfg.threads)
