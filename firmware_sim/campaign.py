@@ -65,7 +65,9 @@ class CampaignSpec:
             raise ConfigError(f"--kinds {','.join(self.kinds)}: choose from {', '.join(KINDS)}")
         bad = [m for m in self.missions if m not in MISSIONS]
         if bad or not self.missions:
-            raise ConfigError(f"unknown mission {bad[0] if bad else ''!r}")
+            raise ConfigError(
+                f"--missions {','.join(self.missions)}: choose from {', '.join(MISSIONS)}"
+            )
         if self.duration_s < 8.0:
             raise ConfigError("campaign flights need at least 8 s (3 s settle, fault, aftermath)")
         if self.outputs not in OUTPUT_MODES:

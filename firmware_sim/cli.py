@@ -183,6 +183,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="none,prop_loss,partial",
         help="fault kinds to include, comma-separated (default all)",
     )
+    camp.add_argument(
+        "--missions",
+        default=",".join(MISSIONS),
+        help="missions dealt across the flights, comma-separated (default all: "
+        f"{', '.join(MISSIONS)}); e.g. aggressive,velocity for a campaign of hard normal "
+        "flight",
+    )
     _add_output_args(camp)
 
     demo = sub.add_parser("demo", help="fly a propeller loss over UDP and show what a GCS sees")
@@ -357,6 +364,7 @@ def _campaign(args: argparse.Namespace) -> int:
         vehicles=vehicles,
         duration_s=args.duration,
         kinds=kinds,
+        missions=tuple(m.strip() for m in args.missions.split(",") if m.strip()),
         outputs=args.outputs,
         output_hz=args.output_hz,
     )

@@ -55,6 +55,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="campaign whose faulty flights train only the partial-loss namer (split by flight "
         "for its validation); the detector, the classifier and the thresholds do not change",
     )
+    p.add_argument(
+        "--negatives-data",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="campaign of normal flights whose windows join only the classifier's \"no fault\" "
+        "examples and the hard negatives' search, e.g. hard manoeuvres (firmware-sim campaign "
+        "--kinds none --missions aggressive,velocity); the detector, the split and the "
+        "thresholds do not see them",
+    )
     p.add_argument("--config", metavar="FILE", help="YAML recipe overriding the defaults")
     p.add_argument(
         "--thresholds-only",
@@ -124,6 +134,13 @@ def run(args: argparse.Namespace) -> int:
 
     flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
     trim_only = load(args.trim_threshold_data)
+    if args.negatives_data and args.thresholds_only:
+        raise ConfigError("--negatives-data trains a classifier; --thresholds-only trains nothing")
+    neg_only = load(args.negatives_data)
+    faulty = [f for f in neg_only if f.fault_class.kind != "none"]
+    if faulty:
+        raise ConfigError(f"--negatives-data takes normal flights only: {faulty[0].campaign}/"
+                          f"{faulty[0].name} and {len(faulty) - 1} more have a fault")  # fmt: skip
     namer_only = [] if args.thresholds_only else load(args.namer_data)  # its namer is kept
     log.info(
         "%d flights from %d campaign(s) decoded in %.1f s",
@@ -141,9 +158,13 @@ def run(args: argparse.Namespace) -> int:
             Path(args.thresholds_only), flights, cfg, val_only, thr_only, trim_only
         )
     else:
-        result = train(flights, cfg, val_only, thr_only, namer_only, teacher, trim_only)
+        result = train(
+            flights, cfg, val_only, thr_only, namer_only, teacher, trim_only, neg_only
+        )
     out = Path(args.out)
-    data = {f.campaign for f in flights + val_only + thr_only + namer_only + trim_only}
+    data = {
+        f.campaign for f in flights + val_only + thr_only + namer_only + trim_only + neg_only
+    }
     data |= set(result.state.get("thresholds_only", {}).get("trained_by", {}).get("data", []))
     meta = {
         "command": args.command_line,

@@ -153,7 +153,8 @@ def _hard_negatives(
     log_probs = OrtScorer(net, cfg.threads)
     best_x: list[np.ndarray] = []
     best_e: list[np.ndarray] = []
-    for x in normal_windows(flights, cfg.data, hn.stride)[1]:  # scored flight by flight
+    for f in flights:  # windowed and scored flight by flight: hours of flight stay small
+        x = normal_windows([f], cfg.data, hn.stride)[0]
         if not len(x):
             continue
         e = fault_evidence_batch(log_probs(norm.apply(x)), NONE)
@@ -338,6 +339,7 @@ def train(
     namer_only: list[FlightData] | None = None,
     teacher: Teacher | None = None,
     trim_only: list[FlightData] | None = None,
+    negative_only: list[FlightData] | None = None,
 ) -> TrainResult:
     """Both networks, the Mahalanobis model and the thresholds, from campaign flights;
     ``val_only`` flights (e.g. a campaign of normal flights) are used for validation only,
@@ -346,7 +348,10 @@ def train(
     ``namer_only`` flights (faulty flights, split by flight as well) only for the partial-loss
     namer, trained last (``cfg.namer``). With a ``teacher`` the classifier learns its
     probabilities beside the labels (``cfg.distil``, :mod:`fdid.learn.distil`). ``trim_only``
-    normal flights place only the trim trigger's threshold (no network needs them)."""
+    normal flights place only the trim trigger's threshold (no network needs them).
+    ``negative_only`` normal flights (e.g. hard manoeuvres) join only the classifier's "no fault"
+    examples and the hard negatives' search: the detector, the split and the thresholds do not
+    see them."""
     seed_everything(cfg.net_seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     dc = cfg.data
@@ -374,7 +379,10 @@ def train(
     )
     maha = Mahalanobis().fit(OrtScorer(ae, cfg.threads)(xn_t.numpy()))
     # --- classifier --------------------------------------------------------------------------
-    ct = emphasise_early(classifier_windows(train_f, dc, rng), dc.early_s, dc.early_repeats)
+    neg_f = list(negative_only or [])
+    ct = emphasise_early(
+        classifier_windows(train_f + neg_f, dc, rng), dc.early_s, dc.early_repeats
+    )
     cv = classifier_windows(val_f, dc, rng)
     counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
     log.info(
@@ -402,7 +410,7 @@ def train(
     hn = cfg.hard_negatives
     mined: list[np.ndarray] = []
     for r in range(hn.rounds if hn.count and hn.epochs else 0):
-        mined.append(_hard_negatives(net, norm, train_f, cfg))
+        mined.append(_hard_negatives(net, norm, train_f + neg_f, cfg))
         hx = np.concatenate(mined)  # this round's windows and every earlier round's
         x2 = np.concatenate([ct.x, np.repeat(hx, hn.repeats, axis=0)])
         y2 = np.concatenate([ct.y, np.zeros(len(hx) * hn.repeats, np.int64)])
@@ -449,6 +457,7 @@ def train(
             "validation": sorted(f"{f.campaign}/{f.name}" for f in val_f),
             "threshold": sorted(f"{f.campaign}/{f.name}" for f in threshold_only or []),
             "trim_threshold": sorted(f"{f.campaign}/{f.name}" for f in trim_only or []),
+            "negatives": sorted(f"{f.campaign}/{f.name}" for f in neg_f),
             "namer_train": sorted(f"{f.campaign}/{f.name}" for f in namer_train),
             "namer_validation": sorted(f"{f.campaign}/{f.name}" for f in namer_val),
         },
