@@ -60,7 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="DIR",
-        help="campaign of normal flights whose windows join only the classifier's \"no fault\" "
+        help='campaign of normal flights whose windows join only the classifier\'s "no fault" '
         "examples and the hard negatives' search, e.g. hard manoeuvres (firmware-sim campaign "
         "--kinds none --missions aggressive,velocity); the detector, the split and the "
         "thresholds do not see them",
@@ -158,13 +158,9 @@ def run(args: argparse.Namespace) -> int:
             Path(args.thresholds_only), flights, cfg, val_only, thr_only, trim_only
         )
     else:
-        result = train(
-            flights, cfg, val_only, thr_only, namer_only, teacher, trim_only, neg_only
-        )
+        result = train(flights, cfg, val_only, thr_only, namer_only, teacher, trim_only, neg_only)
     out = Path(args.out)
-    data = {
-        f.campaign for f in flights + val_only + thr_only + namer_only + trim_only + neg_only
-    }
+    data = {f.campaign for f in flights + val_only + thr_only + namer_only + trim_only + neg_only}
     data |= set(result.state.get("thresholds_only", {}).get("trained_by", {}).get("data", []))
     meta = {
         "command": args.command_line,

@@ -380,9 +380,7 @@ def train(
     maha = Mahalanobis().fit(OrtScorer(ae, cfg.threads)(xn_t.numpy()))
     # --- classifier --------------------------------------------------------------------------
     neg_f = list(negative_only or [])
-    ct = emphasise_early(
-        classifier_windows(train_f + neg_f, dc, rng), dc.early_s, dc.early_repeats
-    )
+    ct = emphasise_early(classifier_windows(train_f + neg_f, dc, rng), dc.early_s, dc.early_repeats)
     cv = classifier_windows(val_f, dc, rng)
     counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
     log.info(
