@@ -54,3 +54,13 @@ def test_a_campaign_with_faults_is_refused_as_negatives(
     out = tmp_path / "x"
     assert main([*args, "--negatives-data", str(tiny_campaign), "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def test_a_campaign_of_chosen_missions_deals_only_those() -> None:
+    from firmware_sim.campaign import CampaignSpec, plan
+    from firmware_sim.cli import main as sim_main
+
+    spec = CampaignSpec(flights=10, seed=5, kinds=("none",), missions=("aggressive", "velocity"))
+    assert {p.mission for p in plan(spec)} == {"aggressive", "velocity"}
+    args = ["campaign", "--flights", "1", "--seed", "1", "--out", "/nonexistent/x"]
+    assert sim_main([*args, "--missions", "aggressive,loops"]) == 2
