@@ -196,7 +196,18 @@ def test_eval_writes_report_and_refuses_training_data(
     assert "svm" in doc["baselines"] and "fdid" in doc["baselines"]
     for fig in ("roc.png", "confusion.png", "delays.png", "scores.png"):
         assert (rep / fig).stat().st_size > 1000
-    assert "# fdid evaluation report" in (rep / "report.md").read_text()
+    md = (rep / "report.md").read_text()
+    assert "# fdid evaluation report" in md
+    # each flight's row says its fault, delay and what was named; the report lists the misses
+    rows = s["labels"]["per_flight"]
+    loss = [r for r in rows if r["label"] == "prop_loss"]
+    assert len(loss) == 15 and all(r["fault"] and r["mission"] for r in loss)
+    right = sum(r["named_at_300ms"] == r["fault"] for r in loss)
+    assert right == round(s["identification"]["accuracy_at_300ms"] * 15)
+    assert "## Flights to look at" in md
+    for r in loss:
+        if r["named_at_300ms"] != r["fault"]:
+            assert f"{r['flight']}` ({r['mission']}) {r['fault']}, said" in md
     # by default as the daemon alerts (armed and airborne only); --ungated counts every hour
     assert doc["meta"]["airborne_gate"] is True
     args = ["eval", "--data", str(test_dir), "--models", str(tiny_bundle), "--workers", "2"]

@@ -125,6 +125,11 @@ def label_groups(outcomes: list[FlightOutcome]) -> dict:
                     if pf
                     else None
                 ),
+                "mission": o.mission,
+                "fault": o.cls.name if o.cls.kind != "none" else None,
+                "thrust_factor": o.thrust_factor if o.cls.kind == "partial" else None,
+                "delay_ms": o.delay_ms,
+                f"named_at_{IDENT_AT_MS}ms": o.ident_at.get(IDENT_AT_MS),
                 "airborne_hours": round(o.airborne_hours, 4),
                 "normal_flight_hours": round(o.normal_hours, 4),
                 "alert_episodes": o.alert_episodes,

@@ -238,6 +238,7 @@ def markdown(s: dict, meta: dict, baselines: dict | None) -> str:
             for r in s["partial_all"]
         ],
         "",
+        *_look_at_lines(s.get("labels")),
         *_gate_lines(s.get("classifier_gate")),
         "Figures: `roc.png`, `confusion.png`, `delays.png`, `scores.png`.",
         "",
@@ -310,6 +311,48 @@ def _label_lines(lab: dict | None, skipped: list[dict]) -> list[str]:
                 f"{r['normal_flight_hours'] * 60:.1f} min | {r['alert_episodes']} | "
                 f"{r['false_alarms']} | {_fmt(r['false_alarms_per_flight_hour'])} | {said} |"
             )
+    return [*out, ""]
+
+
+def _look_at_lines(lab: dict | None, slowest: int = 5) -> list[str]:
+    """The flights behind the figures that miss: each false alarm, each propeller loss named
+    wrong at onset + 300 ms (what was said), and the slowest detections."""
+    rows = (lab or {}).get("per_flight") or []
+    key = "named_at_300ms"
+    if not rows or key not in rows[0]:
+        return []
+    loss = [r for r in rows if r["label"] == "prop_loss"]
+    alarms = [r for r in rows if r["false_alarms"]]
+    wrong = [r for r in loss if r[key] != r["fault"]]
+    slow = sorted((r for r in loss if r["delay_ms"] is not None), key=lambda r: -r["delay_ms"])
+
+    def where(r: dict) -> str:
+        return f"`{r['campaign']}/{r['flight']}` ({r['mission']})"
+
+    out = ["## Flights to look at", ""]
+    out.append(
+        "- False alarms: "
+        + ("; ".join(f"{where(r)} ×{r['false_alarms']}" for r in alarms) if alarms else "none")
+        + "."
+    )
+    out.append(
+        "- Propeller losses named wrong at onset + 300 ms: "
+        + (
+            "; ".join(f"{where(r)} {r['fault']}, said {r[key] or 'nothing'}" for r in wrong)
+            if wrong
+            else "none"
+        )
+        + "."
+    )
+    if slow:
+        out.append(
+            f"- The {min(slowest, len(slow))} slowest detections: "
+            + "; ".join(f"{where(r)} {r['fault']} {_fmt(r['delay_ms'])} ms" for r in slow[:slowest])
+            + "."
+        )
+    undetected = [r for r in loss if r["delay_ms"] is None]
+    if undetected:
+        out.append("- Not detected: " + "; ".join(f"{where(r)} {r['fault']}" for r in undetected))
     return [*out, ""]
 
 
