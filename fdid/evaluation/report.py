@@ -272,7 +272,9 @@ def _label_lines(lab: dict | None, skipped: list[dict]) -> list[str]:
         if not g["flights"]:
             out.append(f"- {what}: none.")
             continue
-        names = ", ".join(f"`{n}`" for n in g["flights"])
+        names = ", ".join(f"`{n}`" for n in g["flights"][:20])
+        if len(g["flights"]) > 20:
+            names += f" and {len(g['flights']) - 20} more (report.json lists each)"
         out.append(
             f"- {what}: {len(g['flights'])} ({names}); {_hours(g['normal_flight_hours'])} of "
             f"normal flight; {g['false_alarms']} false alarms = "
