@@ -155,3 +155,10 @@ def test_trim_threshold_data_places_only_the_trim_threshold(
         str(tmp_path / "x"),
     ]
     assert main([*bad, *again]) == 2
+    # the trim's own flights may later place every threshold (a known campaign joins them)
+    every = ["--thresholds-only", str(out), "--threshold-data", str(more)]
+    assert main([*args, "--out", str(tmp_path / "every"), *every]) == 0
+    c = json.loads((tmp_path / "every" / MANIFEST).read_text())
+    assert c["classifier"]["fault_threshold_choice"]["normal_hours"] > (
+        b["classifier"]["fault_threshold_choice"]["normal_hours"] + 15 / 3600
+    )

@@ -72,7 +72,7 @@ def rethreshold_bundle(
             "differ); give the same --data and --val-data"
         )
     old_thr = [f for f in threshold_only if f.campaign in known]
-    if len(old_thr) != counts.get("threshold", 0):
+    if len(old_thr) < counts.get("threshold", 0):  # (more: a known campaign joins them)
         raise DataError(
             f"{src}: its threshold flights are not all here ({len(old_thr)} of "
             f"{counts.get('threshold', 0)}); give its --threshold-data (more campaigns may follow)"
