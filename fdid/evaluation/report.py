@@ -320,8 +320,8 @@ def _look_at_lines(lab: dict | None, slowest: int = 5) -> list[str]:
     """The flights behind the figures that miss: each false alarm, each propeller loss named
     wrong at onset + 300 ms (what was said), and the slowest detections."""
     rows = (lab or {}).get("per_flight") or []
-    key = "named_at_300ms"
-    if not rows or key not in rows[0]:
+    key = "named_at_300ms"  # metrics.IDENT_AT_MS
+    if not rows:
         return []
     loss = [r for r in rows if r["label"] == "prop_loss"]
     alarms = [r for r in rows if r["false_alarms"]]

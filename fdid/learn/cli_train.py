@@ -117,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(cfg, torch_seed=args.torch_seed)
     if args.teacher and args.thresholds_only:
         raise ConfigError("--teacher trains a classifier; --thresholds-only trains nothing")
+    if args.negatives_data and args.thresholds_only:
+        raise ConfigError("--negatives-data trains a classifier; --thresholds-only trains nothing")
     teacher = Teacher(Path(args.teacher), cfg) if args.teacher else None
     if args.trim_threshold_data and not cfg.decision.trim_trigger:
         raise ConfigError("--trim-threshold-data places the trim trigger's threshold: the recipe "
@@ -134,8 +136,6 @@ def run(args: argparse.Namespace) -> int:
 
     flights, val_only, thr_only = load(args.data), load(args.val_data), load(args.threshold_data)
     trim_only = load(args.trim_threshold_data)
-    if args.negatives_data and args.thresholds_only:
-        raise ConfigError("--negatives-data trains a classifier; --thresholds-only trains nothing")
     neg_only = load(args.negatives_data)
     faulty = [f for f in neg_only if f.fault_class.kind != "none"]
     if faulty:
