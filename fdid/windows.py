@@ -102,27 +102,62 @@ def window_end_index(n_samples: int, window: int, stride: int) -> np.ndarray:
     return np.arange(window - 1, n_samples, stride, dtype=np.int64)
 
 
+def relative_to_window(x: np.ndarray, channels: tuple[int, ...]) -> np.ndarray:
+    """(..., W, C) → same shape, float64: each window's ``channels`` (positions in C) less their
+    mean over the window's rows and those channels (the collective command's level in it).
+
+    A vehicle's hover command is its own (0.40 of the PWM range on the simulated F450, 0.59 on
+    ArduCopter SITL's quad), so the motor outputs reach a network trained on one vehicle shifted
+    by several spreads on another; what a loss changes, one motor against the others and the
+    collective's rise within the window, survives the subtraction
+    (docs/learning_experiments.md §27)."""
+    y = np.array(x, dtype=np.float64, copy=True)
+    if channels:
+        c = list(channels)
+        y[..., c] -= y[..., c].mean(axis=(-2, -1), keepdims=True)
+    return y
+
+
 @dataclass(frozen=True)
 class Normaliser:
-    """Per-channel standardisation: (x - mean) / std, fitted on normal training data."""
+    """Per-channel standardisation: (x - mean) / std, fitted on normal training data; with
+    ``relative`` (window positions of the motor outputs), those channels are first taken relative
+    to their level in each window (:func:`relative_to_window`), so ``apply`` takes whole windows."""
 
     mean: np.ndarray  # (C,)
     std: np.ndarray  # (C,)
+    relative: tuple[int, ...] = ()
 
     @classmethod
-    def fit(cls, x: np.ndarray) -> Normaliser:
-        """x: (..., C) normal samples."""
+    def fit(cls, x: np.ndarray, relative: tuple[int, ...] = ()) -> Normaliser:
+        """x: (N, W, C) normal windows (or (..., C) samples when ``relative`` is empty)."""
+        rel = tuple(int(c) for c in relative)
+        if rel and x.ndim < 2:
+            raise ValueError("Normaliser.fit: outputs relative to the window need (N, W, C)")
+        x = relative_to_window(x, rel) if rel else x
         flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
         std = flat.std(axis=0)
-        return cls(flat.mean(axis=0), np.where(std > 1e-9, std, 1.0))
+        return cls(flat.mean(axis=0), np.where(std > 1e-9, std, 1.0), rel)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
-        """(..., C) → same shape, float32."""
+        """(..., W, C) → same shape, float32 (any (..., C) when ``relative`` is empty)."""
+        if self.relative:
+            x = relative_to_window(x, self.relative)
         return ((x - self.mean) / self.std).astype(np.float32)
 
     def as_dict(self) -> dict[str, list[float]]:
-        return {"mean": [float(v) for v in self.mean], "std": [float(v) for v in self.std]}
+        d: dict[str, list[float]] = {
+            "mean": [float(v) for v in self.mean],
+            "std": [float(v) for v in self.std],
+        }
+        if self.relative:
+            d["relative_channels"] = [int(c) for c in self.relative]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, list[float]]) -> Normaliser:
-        return cls(np.asarray(d["mean"], np.float64), np.asarray(d["std"], np.float64))
+        rel = tuple(int(c) for c in d.get("relative_channels", ()))
+        mean = np.asarray(d["mean"], np.float64)
+        if any(not 0 <= c < len(mean) for c in rel):
+            raise ValueError(f"normalisation: relative_channels {list(rel)} outside its channels")
+        return cls(mean, np.asarray(d["std"], np.float64), rel)

@@ -6,7 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from fdid.windows import Normaliser, channel_indices, sliding_windows, window_end_index
+from fdid.windows import (
+    Normaliser,
+    channel_indices,
+    relative_to_window,
+    sliding_windows,
+    window_end_index,
+)
 
 
 def _ramp(t: int, c: int) -> np.ndarray:
@@ -85,6 +91,42 @@ def test_normaliser_dict_round_trip_through_json():
     np.testing.assert_array_equal(back.std, norm.std)
     x = rng.normal(size=(10, 6))
     np.testing.assert_array_equal(back.apply(x), norm.apply(x))
+
+
+def test_outputs_relative_to_the_window_lose_the_vehicles_hover_level_only():
+    # two vehicles hovering at 0.40 and 0.59 of the PWM range, the same loss on each: motor 2's
+    # command climbing against the others' in the window's last rows
+    rng = np.random.default_rng(3)
+    imu = rng.normal(size=(1, 25, 6))
+    step = np.zeros((1, 25, 4))
+    step[0, 15:, 1] = 0.3
+    step[0, 15:, 3] = -0.1
+    low = np.concatenate([imu, 0.40 + step], axis=2)
+    high = np.concatenate([imu, 0.59 + step], axis=2)
+    a, b = relative_to_window(low, (6, 7, 8, 9)), relative_to_window(high, (6, 7, 8, 9))
+    np.testing.assert_allclose(a, b, atol=1e-12)
+    np.testing.assert_array_equal(a[..., :6], imu)  # the IMU channels are untouched
+    assert abs(a[..., 6:].mean()) < 1e-12
+    # motor 2 against motor 4 and the collective's rise within the window survive
+    assert a[0, -1, 7] - a[0, -1, 9] == pytest.approx(0.4)
+    assert a[0, -1, 6:].mean() - a[0, 0, 6:].mean() == pytest.approx(0.05)
+    np.testing.assert_array_equal(low, np.concatenate([imu, 0.40 + step], axis=2))  # not in place
+
+
+def test_a_relative_normaliser_fits_applies_and_round_trips_with_its_channels():
+    rng = np.random.default_rng(4)
+    x = np.concatenate(
+        [rng.normal(size=(50, 25, 6)), 0.4 + 0.05 * rng.normal(size=(50, 25, 4))], axis=2
+    )
+    norm = Normaliser.fit(x, (6, 7, 8, 9))
+    assert abs(norm.mean[6:]).max() < 0.01  # fitted on the relative outputs, not on 0.4
+    back = Normaliser.from_dict(json.loads(json.dumps(norm.as_dict())))
+    assert back.relative == (6, 7, 8, 9)
+    np.testing.assert_array_equal(back.apply(x + np.r_[np.zeros(6), 0.19 * np.ones(4)]),
+                                  norm.apply(x))  # fmt: skip
+    assert "relative_channels" not in Normaliser.fit(x).as_dict()  # bundles as before
+    with pytest.raises(ValueError, match="relative_channels"):
+        Normaliser.from_dict({"mean": [0.0, 0.0], "std": [1.0, 1.0], "relative_channels": [2]})
 
 
 def test_channel_indices():

@@ -5,7 +5,12 @@ the threshold is the highest fault evidence over the normal windows of the first
 data/campaigns/val-normal (1.9 h); the delay of each validation propeller loss is its first window
 past it.
 
-    .venv/bin/python tools/outputs_probe.py accel,gyro,outputs [thrust]
+    .venv/bin/python tools/outputs_probe.py accel,gyro,outputs [thrust] [--relative] [--sitl DIR]
+
+``--relative`` (docs/learning_experiments.md §27) takes the outputs relative to their level in each
+window (fdid.windows.relative_to_window). ``--sitl DIR`` also scores a campaign of another vehicle
+(``python -m fdid.bench.sitl_campaign``) at the same threshold: its normal flights' peaks and its
+propeller losses' delays, and whether the first window past the threshold names the motors right.
 
 ``thrust`` (docs/learning_experiments.md §21) appends one channel to each window: the log of the
 measured specific force over the thrust the four commands ask for (fdid.thrust's ratio, the lag
@@ -14,9 +19,10 @@ started at the window's first row), so "half the thrust gone, commands unchanged
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import logging
-import sys
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -30,13 +36,19 @@ from fdid.learn.data import classifier_windows
 from fdid.learn.models import Dclnn
 from fdid.learn.train import _accuracy, _class_weights, _fit, seed_everything
 from fdid.thrust import ACCEL_Z, OUTPUTS, ThrustDrop
-from fdid.windows import Normaliser, channel_indices
+from fdid.windows import OUTPUT_CHANNELS, Normaliser, channel_indices
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    chan = sys.argv[1].split(",") if len(sys.argv) > 1 else ["accel", "gyro", "outputs"]
-    thrust = len(sys.argv) > 2 and sys.argv[2] == "thrust"
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("channels", nargs="?", default="accel,gyro,outputs")
+    ap.add_argument("thrust", nargs="?", choices=["thrust"])
+    ap.add_argument("--relative", action="store_true")
+    ap.add_argument("--sitl", default=None)
+    args = ap.parse_args()
+    chan = args.channels.split(",")
+    thrust = args.thrust == "thrust"
     cfg = load_config(None)
     cfg = consistent(
         dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, channels=tuple(chan)))
@@ -63,7 +75,8 @@ def main() -> None:
     cv = classifier_windows(val_f, dc, rng)
     ct = dataclasses.replace(ct, x=feat(ct.x))
     cv = dataclasses.replace(cv, x=feat(cv.x))
-    norm = Normaliser.fit(ct.x[ct.y == 0])
+    rel = tuple(i for i, c in enumerate(ch) if c in OUTPUT_CHANNELS) if args.relative else ()
+    norm = Normaliser.fit(ct.x[ct.y == 0], rel)
     counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
     weights = torch.tensor(_class_weights(counts, dc.none_weight), dtype=torch.float32)
     net = Dclnn(dataclasses.replace(cfg.dclnn, channels=ct.x.shape[2]))
@@ -80,13 +93,16 @@ def main() -> None:
         metric=_accuracy,
     )
 
-    def evidence(x: np.ndarray) -> np.ndarray:
+    def log_p(x: np.ndarray) -> np.ndarray:
         out = []
         with torch.no_grad():
             for i in range(0, len(x), 4096):
                 z = net(torch.from_numpy(norm.apply(x[i : i + 4096])))
-                out.append(fault_evidence_batch(torch.log_softmax(z, 1).numpy(), 0))
-        return np.concatenate(out) if out else np.zeros(0)
+                out.append(torch.log_softmax(z, 1).numpy())
+        return np.concatenate(out) if out else np.zeros((0, len(DEFAULT_CLASSES)))
+
+    def evidence(x: np.ndarray) -> np.ndarray:
+        return fault_evidence_batch(log_p(x), 0)
 
     peaks = np.array([evidence(feat(f.windows(25, 2, ch)[0])).max() for f in normal])
     thr = float(peaks.max())
@@ -112,6 +128,53 @@ def main() -> None:
     )
     for k, v in sorted(delays.items()):
         print(k, [None if d is None else round(d) for d in v])
+    if args.sitl:
+        other(args.sitl, thr, ch, feat, log_p)
+
+
+def other(
+    path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable
+) -> None:
+    """Another vehicle's campaign at the F450's threshold: normal peaks, loss delays, names."""
+    flights = [f for f in load_campaign(path, 100.0, workers=1, progress=False) if f.has_outputs]
+    normal_peaks, rows = [], []
+    for f in flights:
+        x, t = f.windows(25, 2, ch)
+        if not len(x):
+            continue
+        lp = log_p(feat(x))
+        ev = fault_evidence_batch(lp, 0)
+        stop = f.onset_usec if f.onset_usec is not None else None
+        pre = ev[t < stop] if stop is not None else ev
+        if len(pre):
+            normal_peaks.append(float(pre.max()))
+        if f.onset_usec is None or f.fault_class.kind != "prop_loss":
+            continue
+        hit = np.flatnonzero((t >= f.onset_usec) & (ev > thr))
+        if not len(hit):
+            rows.append((f.fault_class.name, None, False))
+            continue
+        k = hit[0]
+        named = DEFAULT_CLASSES[int(np.argmax(lp[k, 1:])) + 1] == f.fault_class
+        rows.append((f.fault_class.name, (t[k] - f.onset_usec) / 1e3, named))
+    peaks = np.array(normal_peaks)
+    got = [d for _, d, _ in rows if d is not None]
+    print(
+        f"{path}: {len(flights)} flights; normal peaks max {peaks.max():.2f}, p90 "
+        f"{np.percentile(peaks, 90):.2f}; {int((peaks > thr).sum())} flights over {thr:.2f} "
+        f"before any onset"
+    )
+    if got:
+        print(
+            f"  losses {len(rows)}, detected {len(got)}, median {np.median(got):.1f} ms, p95 "
+            f"{np.percentile(got, 95):.1f} ms, named right at detection "
+            f"{sum(n for _, _, n in rows)}/{len(rows)}"
+        )
+    by: dict[str, list[str]] = {}
+    for name, d, n in rows:
+        by.setdefault(name, []).append("-" if d is None else f"{d:.0f}{'' if n else '!'}")
+    for k, v in sorted(by.items()):
+        print(" ", k, " ".join(v))
 
 
 if __name__ == "__main__":

@@ -87,9 +87,10 @@ def flight_runs(bundle: Bundle, flight: FlightData) -> FlightRuns:
     return FlightRuns(flight, x, runs, seconds / 3600.0, drops=drops, trims=trims)
 
 
-def fit_normaliser(flights: list[FlightRuns]) -> Normaliser:
-    """Per-channel mean and spread of every sample of every normal window."""
-    return Normaliser.fit(np.concatenate([f.x[r] for f in flights for r in f.runs]))
+def fit_normaliser(flights: list[FlightRuns], relative: tuple[int, ...] = ()) -> Normaliser:
+    """Per-channel mean and spread of every sample of every normal window (with the base's
+    ``relative`` outputs: the networks' inputs stay what they were trained on)."""
+    return Normaliser.fit(np.concatenate([f.x[r] for f in flights for r in f.runs]), relative)
 
 
 def score_runs(bundle: Bundle, norm: Normaliser, flights: list[FlightRuns]) -> list[FlightRuns]:
@@ -293,7 +294,10 @@ def candidates(
     about sizes (a bigger vehicle turns more slowly). Which travels better differs by vehicle
     and bundle, so the held-out flights choose (:func:`best`)."""
     out = []
-    for name, norm in (("vehicle", fit_normaliser(runs)), ("base", bundle.normaliser)):
+    for name, norm in (
+        ("vehicle", fit_normaliser(runs, bundle.normaliser.relative)),
+        ("base", bundle.normaliser),
+    ):
         scored = score_runs(bundle, norm, runs)
         held = leave_one_out(bundle, scored, norm, target_per_hour, rule, progress, below_base)
         out.append(Candidate(name, norm, scored, held))

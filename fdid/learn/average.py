@@ -104,6 +104,8 @@ def write_average(
         differ = [k for k in INPUT_KEYS if o.manifest["input"].get(k) != bm["input"].get(k)]
         if o.classes != b.classes:
             differ.append("classes")
+        if o.normaliser.relative != b.normaliser.relative:
+            differ.append("normalisation.relative_channels")
         if differ:
             raise BundleError(f"{o.path}: other {', '.join(differ)} than {base}: not averaged")
     if not include_base and not others:

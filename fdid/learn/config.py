@@ -36,6 +36,9 @@ class DataConfig:
     # first 150 ms decide the delay); off by default: docs/learning_experiments.md §9
     early_s: float = 0.15
     early_repeats: int = 0
+    # the motor outputs taken relative to their level in each window (fdid.windows
+    # .relative_to_window): a vehicle's hover command is its own; docs/learning_experiments.md §27
+    outputs_relative: bool = False
 
 
 @dataclass(frozen=True)
@@ -181,6 +184,8 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError("data.window must be ≥ 8, data.stride and data.classify_stride ≥ 1")
     if not 0 <= cfg.data.classify_from_s < cfg.data.classify_after_s:
         raise ConfigError("data.classify_from_s must be in [0, classify_after_s)")
+    if cfg.data.outputs_relative and "outputs" not in cfg.data.channels:
+        raise ConfigError("data.outputs_relative needs the outputs among data.channels")
     if cfg.data.early_repeats < 0 or cfg.data.early_s < 0:
         raise ConfigError("data.early_repeats and data.early_s must be ≥ 0")
     hn = cfg.hard_negatives

@@ -18,7 +18,7 @@ from torch import nn
 from fdid.classes import DEFAULT_CLASSES
 from fdid.dataset import FlightData, split_flights
 from fdid.decision import fault_evidence_batch
-from fdid.learn.config import OptimConfig, TrainConfig
+from fdid.learn.config import DataConfig, OptimConfig, TrainConfig
 from fdid.learn.data import (
     classifier_windows,
     emphasise_early,
@@ -34,7 +34,7 @@ from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.thrust import WindowDrop
 from fdid.trim import OUTPUTS as TRIM_OUTPUTS
 from fdid.trim import new_rows, trim_series
-from fdid.windows import Normaliser, channel_indices
+from fdid.windows import OUTPUT_CHANNELS, Normaliser, channel_indices
 
 log = logging.getLogger(__name__)
 NONE = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")  # "no fault" index
@@ -331,6 +331,14 @@ def _classifier_objective(cfg: TrainConfig, teacher: Teacher | None):
     return (lambda w: DistilLoss(w, cfg.distil), teacher.targets, label_accuracy)
 
 
+def relative_positions(dc: DataConfig) -> tuple[int, ...]:
+    """The window positions of the motor outputs when ``dc.outputs_relative`` asks for them
+    relative to the window (none otherwise)."""
+    if not dc.outputs_relative:
+        return ()
+    return tuple(i for i, c in enumerate(channel_indices(dc.channels)) if c in OUTPUT_CHANNELS)
+
+
 def train(
     flights: list[FlightData],
     cfg: TrainConfig,
@@ -369,7 +377,7 @@ def train(
         from fdid.errors import DataError
 
         raise DataError(f"too little normal flight to train on ({len(xn)} windows)")
-    norm = Normaliser.fit(xn)
+    norm = Normaliser.fit(xn, relative_positions(dc))
     xn_t = torch.from_numpy(norm.apply(xn))
     xv_t = torch.from_numpy(norm.apply(xv))
     log.info("detector: %d training and %d validation normal windows", len(xn), len(xv))
