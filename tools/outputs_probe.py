@@ -46,6 +46,12 @@ def main() -> None:
     ap.add_argument("thrust", nargs="?", choices=["thrust"])
     ap.add_argument("--relative", action="store_true")
     ap.add_argument("--sitl", default=None)
+    ap.add_argument("--save", default=None, help="write the network, normaliser and threshold")
+    ap.add_argument("--load", default=None, help="score --sitl with a --save'd probe, no training")
+    ap.add_argument(
+        "--sitl-threshold", type=float, default=None,
+        help="score --sitl at this threshold instead (what calibrate would place), a diagnostic",
+    )  # fmt: skip
     args = ap.parse_args()
     chan = args.channels.split(",")
     thrust = args.thrust == "thrust"
@@ -55,9 +61,6 @@ def main() -> None:
     )
     seed_everything(0, 1)
     rng = np.random.default_rng(0)
-    flights = load_campaign("data/campaigns/train", 100.0, workers=1, progress=False)
-    train_f, val_f = split_flights(flights, 0.15, 0)
-    normal = load_campaign("data/campaigns/val-normal", 100.0, workers=1, progress=False)[:60]
     dc = cfg.data
     ch = channel_indices(dc.channels)
     td = ThrustDrop()
@@ -71,6 +74,18 @@ def main() -> None:
         r = np.log(td.ratio(x, az, outs, lag))
         return np.concatenate([x, r[:, :, None]], axis=2)
 
+    if args.load:
+        saved = torch.load(args.load, weights_only=False)
+        net = Dclnn(dataclasses.replace(cfg.dclnn, channels=saved["channels"]))
+        net.load_state_dict(saved["net"])
+        net.eval()
+        norm = Normaliser.from_dict(saved["norm"])
+        thr = saved["thr"] if args.sitl_threshold is None else args.sitl_threshold
+        other(args.sitl, thr, ch, feat, lambda x: _log_p(net, norm, x))
+        return
+    flights = load_campaign("data/campaigns/train", 100.0, workers=1, progress=False)
+    train_f, val_f = split_flights(flights, 0.15, 0)
+    normal = load_campaign("data/campaigns/val-normal", 100.0, workers=1, progress=False)[:60]
     ct = classifier_windows(train_f, dc, rng)
     cv = classifier_windows(val_f, dc, rng)
     ct = dataclasses.replace(ct, x=feat(ct.x))
@@ -94,18 +109,19 @@ def main() -> None:
     )
 
     def log_p(x: np.ndarray) -> np.ndarray:
-        out = []
-        with torch.no_grad():
-            for i in range(0, len(x), 4096):
-                z = net(torch.from_numpy(norm.apply(x[i : i + 4096])))
-                out.append(torch.log_softmax(z, 1).numpy())
-        return np.concatenate(out) if out else np.zeros((0, len(DEFAULT_CLASSES)))
+        return _log_p(net, norm, x)
 
     def evidence(x: np.ndarray) -> np.ndarray:
         return fault_evidence_batch(log_p(x), 0)
 
     peaks = np.array([evidence(feat(f.windows(25, 2, ch)[0])).max() for f in normal])
     thr = float(peaks.max())
+    if args.save:
+        torch.save(
+            {"net": net.state_dict(), "norm": norm.as_dict(), "thr": thr,
+             "channels": ct.x.shape[2]},
+            args.save,
+        )  # fmt: skip
     hours = sum(f.duration_s for f in normal) / 3600
     print(
         f"normal peaks: max {thr:.2f}, p90 {np.percentile(peaks, 90):.2f}, median "
@@ -132,9 +148,18 @@ def main() -> None:
         other(args.sitl, thr, ch, feat, log_p)
 
 
-def other(
-    path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable
-) -> None:
+def _log_p(net: nn.Module, norm: Normaliser, x: np.ndarray) -> np.ndarray:
+    """(N, W, C) raw windows → (N, classes) log-probabilities."""
+    out = []
+    net.eval()
+    with torch.no_grad():
+        for i in range(0, len(x), 4096):
+            z = net(torch.from_numpy(norm.apply(x[i : i + 4096])))
+            out.append(torch.log_softmax(z, 1).numpy())
+    return np.concatenate(out) if out else np.zeros((0, len(DEFAULT_CLASSES)))
+
+
+def other(path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable) -> None:
     """Another vehicle's campaign at the F450's threshold: normal peaks, loss delays, names."""
     flights = [f for f in load_campaign(path, 100.0, workers=1, progress=False) if f.has_outputs]
     normal_peaks, rows = [], []
