@@ -483,3 +483,38 @@ def test_thresholds_only_from_a_bundle_adds_the_thrust_trigger_with_the_same_net
     assert w["training"]["flights"]["threshold"] == 2
     assert len(w["training"]["data"]) == len(a["training"]["data"]) + 1
     assert main([*base, "--val-data", str(more), "--out", str(tmp_path / "y"), *again]) == 2
+
+
+def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(
+    tiny_campaign: Path, tiny_outputs_bundle: Path, tmp_path: Path
+) -> None:
+    """data.outputs_relative: the manifest names the outputs' window positions, and the loaded
+    bundle's classifier gives the same answer whatever level the four commands hover at (another
+    vehicle's hover throttle), where the plain outputs bundle's answer moves."""
+    from fdid.dataset import load_campaign
+
+    recipe = (tiny_outputs_bundle.parent / "recipe.yaml").read_text()
+    cfg = tmp_path / "relative.yaml"
+    cfg.write_text(recipe.replace("data: {", "data: {outputs_relative: true, "))
+    ckpt, out = tmp_path / "ckpt", tmp_path / "bundle"
+    args = ["train", "--data", str(tiny_campaign), "--out", str(ckpt), "--config", str(cfg)]
+    assert main([*args, "--workers", "2"]) == 0
+    assert main(["export", "--checkpoint", str(ckpt), "--out", str(out)]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["normalisation"]["relative_channels"] == [6, 7, 8, 9]
+    assert (
+        "relative_channels"
+        not in json.loads((tiny_outputs_bundle / "manifest.json").read_text())["normalisation"]
+    )
+    rel, plain = load_bundle(out), load_bundle(tiny_outputs_bundle)
+    flight = next(f for f in load_campaign(tiny_campaign, rel.rate_hz) if f.onset_usec)
+    x, _ = flight.windows(rel.window, rel.stride, rel.channels)
+    higher = x.copy()
+    higher[..., 6:] += 0.19  # ArduCopter SITL's quad hovers at 0.59, the F450 at 0.40
+    for b, same in ((rel, True), (plain, False)):
+        a, h = (b.log_probabilities(b.normaliser.apply(v[:64])) for v in (x, higher))
+        assert np.allclose(a, h, atol=1e-5) == same
+    # a recipe that asks for it without the outputs is refused, naming the key
+    imu = tmp_path / "imu.yaml"
+    imu.write_text(recipe.replace("channels: [accel, gyro, outputs], ", "outputs_relative: true, "))
+    assert main([*args[:-2], "--config", str(imu), "--out", str(tmp_path / "x")]) == 2
