@@ -134,6 +134,7 @@ def test_calibrate_writes_a_bundle_the_daemon_loads(calibrated):
 def test_the_normalisation_is_the_one_the_held_out_flights_chose(calibrated, vehicle_flights):
     from fdid.bundle import load_bundle
     from fdid.dataset import load_campaign
+    from fdid.windows import relative_to_window
 
     out, _ = calibrated
     for sub in ("", "outputs"):
@@ -150,7 +151,9 @@ def test_the_normalisation_is_the_one_the_held_out_flights_chose(calibrated, veh
         used = {f["name"] for f in cal["flights"]}
         flights = [f for f in load_campaign(vehicle_flights, b.rate_hz) if f.name in used]
         runs = [r for f in flights for r in f.normal_runs(b.window, b.stride, b.channels)[0]]
-        x = np.concatenate(runs).reshape(-1, len(b.channels)).astype(np.float64)
+        x = np.concatenate(runs).astype(np.float64)
+        # a bundle with the outputs relative to the window keeps them so: its spread is theirs
+        x = relative_to_window(x, b.normaliser.relative).reshape(-1, len(b.channels))
         np.testing.assert_allclose(b.normaliser.mean, x.mean(axis=0), rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(b.normaliser.std, x.std(axis=0), rtol=1e-5)
 
