@@ -438,3 +438,9 @@ def test_below_base_is_said_in_the_manifest_and_the_report(vehicle_flights, tmp_
 
     for key in ("fault_threshold", "slow_threshold"):
         assert m["classifier"][key] >= MIN_EVIDENCE - 1e-9
+    # the trim trigger's threshold stays at or above the base's: its statistic, a command held
+    # off the others' for seconds, has too few independent values in the vehicle's flights
+    mo = json.loads((out / "outputs" / "manifest.json").read_text())["classifier"]
+    base = json.loads((MODELS / "outputs" / "manifest.json").read_text())["classifier"]
+    assert base["trim_threshold"] is not None
+    assert mo["trim_threshold"] >= base["trim_threshold"]

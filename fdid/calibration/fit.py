@@ -4,7 +4,8 @@ estimate of its false-alarm rate.
 Fitted per vehicle (the networks are the base bundle's): the per-channel normalisation (so the
 vehicle's normal flight reaches the networks as the base's training flight did), the detector's
 Mahalanobis model of the autoencoder's errors, each trigger's threshold (chosen as training
-chooses them, never below the base bundle's; with ``below_base``, never below ``MIN_EVIDENCE``)
+chooses them, never below the base bundle's; with ``below_base``, the classifier's never below
+``MIN_EVIDENCE`` and the command trim's never below the base's)
 and the model gate's scales (the base's level times each gate feature's percentile over the
 vehicle's normal windows).
 
@@ -145,7 +146,13 @@ def fit_parts(
         floors["trim_threshold"] = bundle.trim_threshold
         trims = [t for f in flights for t in f.trims]  # type: ignore[union-attr]
     if below_base:  # the vehicle's alone, but never a trigger on a classifier that doubts it
+        # nor a trim below the base's: a command held off the others' for seconds (an 8-s
+        # low-pass) has a few hundred independent values in 30 min, too few for its tail; on
+        # ArduCopter SITL the vehicle's own took its false alarms from 1 to 15 in 1.2 h
+        # (docs/learning_experiments.md §27)
+        keep = {k: floors[k] for k in ("trim_threshold",) if k in floors}
         floors = {k: MIN_EVIDENCE for k in ("fault_threshold", "slow_threshold") if k in floors}
+        floors.update(keep)
     thresholds = choose_trigger_thresholds(
         scores, evidence, hours, decision, rule, floors, drops=drops, trims=trims
     )
