@@ -518,3 +518,22 @@ def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(
     imu = tmp_path / "imu.yaml"
     imu.write_text(recipe.replace("channels: [accel, gyro, outputs], ", "outputs_relative: true, "))
     assert main([*args[:-2], "--config", str(imu), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_thresholds_only_of_a_checkpoint_refuses_other_threshold_flights_before_decoding(
+    tiny_campaign: Path, tiny_checkpoint: Path, tmp_path: Path, capsys, caplog
+) -> None:
+    """A checkpoint trained without --threshold-data: asking for its thresholds on some is
+    refused at once (no campaign decoded), saying to export it and rethreshold the bundle."""
+    import logging
+
+    recipe = tiny_checkpoint.parent / "recipe.yaml"
+    caplog.set_level(logging.INFO)
+    rc = main(["train", "--config", str(recipe), "--data", str(tiny_campaign),
+               "--threshold-data", str(tiny_campaign), "--thresholds-only", str(tiny_checkpoint),
+               "--out", str(tmp_path / "out")])  # fmt: skip
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "no --threshold-data" in err and "fdid export" in err
+    assert "decoded" not in caplog.text and "decoding" not in caplog.text
+    assert not (tmp_path / "out").exists()

@@ -123,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
     if args.trim_threshold_data and not cfg.decision.trim_trigger:
         raise ConfigError("--trim-threshold-data places the trim trigger's threshold: the recipe "
                           "has no trim trigger (decision.trim_trigger: true)")  # fmt: skip
+    if args.thresholds_only and not is_bundle(Path(args.thresholds_only)):
+        _same_threshold_campaigns(Path(args.thresholds_only), bool(args.threshold_data))
     t0 = time.monotonic()
     if keep_freed_memory():  # 20-30 % off each epoch here, same numbers (fdid/learn/allocator.py)
         log.info("allocator: freed memory stays in the heap (glibc), for speed; results unchanged")
@@ -170,3 +172,24 @@ def run(args: argparse.Namespace) -> int:
     save_checkpoint(result, cfg, out, meta)
     log.info("checkpoint written to %s in %.1f s", out, time.monotonic() - t0)
     return 0
+
+
+def _same_threshold_campaigns(ckpt: Path, given: bool) -> None:
+    """Before any campaign is decoded: a checkpoint's thresholds are chosen again only on the
+    threshold flights it was trained with, so --threshold-data where it had none (or none where
+    it had some) is refused at once, with the way to use other flights."""
+    import json
+
+    from fdid.errors import DataError
+
+    try:
+        was = json.loads((ckpt / "state.json").read_text()).get("flights", {}).get("threshold")
+    except (OSError, ValueError):
+        return  # not a checkpoint: the full check says so
+    if was is None or bool(was) == given:
+        return
+    had = f"{len(was)} threshold flights" if was else "no --threshold-data"
+    raise DataError(
+        f"{ckpt}: it was trained with {had}; give the same --threshold-data, or export it "
+        "(fdid export) and pass the bundle to --thresholds-only, which takes other flights"
+    )
