@@ -240,13 +240,27 @@ def tiny_bundle(tiny_checkpoint: Path, tmp_path_factory) -> Path:
 def tiny_outputs_bundle(tiny_campaign: Path, tmp_path_factory) -> Path:
     """``fdid train`` + ``export`` of the tiny recipe with the motor outputs as channels."""
     pytest.importorskip("torch")
+    d = tmp_path_factory.mktemp("tiny_outputs")
+    recipe = TINY_RECIPE.replace("data: {", "data: {channels: [accel, gyro, outputs], ")
+    return train_and_export(tiny_campaign, recipe, d)
+
+
+def train_and_export(campaign: Path, recipe: str, d: Path) -> Path:
+    """``fdid train`` with ``recipe`` (written to ``d/recipe.yaml``) on ``campaign``, then
+    ``fdid export``: the bundle, ``d/bundle``."""
     from fdid.cli import main
 
-    d = tmp_path_factory.mktemp("tiny_outputs")
-    recipe = d / "recipe.yaml"
-    recipe.write_text(TINY_RECIPE.replace("data: {", "data: {channels: [accel, gyro, outputs], "))
+    (d / "recipe.yaml").write_text(recipe)
     ckpt, out = d / "checkpoint", d / "bundle"
-    args = ["train", "--data", str(tiny_campaign), "--out", str(ckpt), "--config", str(recipe)]
+    args = [
+        "train",
+        "--data",
+        str(campaign),
+        "--out",
+        str(ckpt),
+        "--config",
+        str(d / "recipe.yaml"),
+    ]
     assert main([*args, "--workers", "2"]) == 0
     assert main(["export", "--checkpoint", str(ckpt), "--out", str(out)]) == 0
     return out

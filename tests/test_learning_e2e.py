@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import train_and_export
 
 pytest.importorskip("torch")
 
@@ -494,12 +495,8 @@ def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(
     from fdid.dataset import load_campaign
 
     recipe = (tiny_outputs_bundle.parent / "recipe.yaml").read_text()
-    cfg = tmp_path / "relative.yaml"
-    cfg.write_text(recipe.replace("data: {", "data: {outputs_relative: true, "))
-    ckpt, out = tmp_path / "ckpt", tmp_path / "bundle"
-    args = ["train", "--data", str(tiny_campaign), "--out", str(ckpt), "--config", str(cfg)]
-    assert main([*args, "--workers", "2"]) == 0
-    assert main(["export", "--checkpoint", str(ckpt), "--out", str(out)]) == 0
+    rel_recipe = recipe.replace("data: {", "data: {outputs_relative: true, ")
+    out = train_and_export(tiny_campaign, rel_recipe, tmp_path)
     m = json.loads((out / "manifest.json").read_text())
     assert m["normalisation"]["relative_channels"] == [6, 7, 8, 9]
     assert (
@@ -517,7 +514,8 @@ def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(
     # a recipe that asks for it without the outputs is refused, naming the key
     imu = tmp_path / "imu.yaml"
     imu.write_text(recipe.replace("channels: [accel, gyro, outputs], ", "outputs_relative: true, "))
-    assert main([*args[:-2], "--config", str(imu), "--out", str(tmp_path / "x")]) == 2
+    args = ["train", "--data", str(tiny_campaign), "--config", str(imu)]
+    assert main([*args, "--out", str(tmp_path / "x")]) == 2
 
 
 def test_thresholds_only_of_a_checkpoint_refuses_other_threshold_flights_before_decoding(

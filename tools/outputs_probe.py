@@ -34,9 +34,15 @@ from fdid.decision import fault_evidence_batch
 from fdid.learn.config import OptimConfig, consistent, load_config
 from fdid.learn.data import classifier_windows
 from fdid.learn.models import Dclnn
-from fdid.learn.train import _accuracy, _class_weights, _fit, seed_everything
+from fdid.learn.train import (
+    _accuracy,
+    _class_weights,
+    _fit,
+    relative_positions,
+    seed_everything,
+)
 from fdid.thrust import ACCEL_Z, OUTPUTS, ThrustDrop
-from fdid.windows import OUTPUT_CHANNELS, Normaliser, channel_indices
+from fdid.windows import Normaliser, channel_indices
 
 
 def main() -> None:
@@ -90,7 +96,7 @@ def main() -> None:
     cv = classifier_windows(val_f, dc, rng)
     ct = dataclasses.replace(ct, x=feat(ct.x))
     cv = dataclasses.replace(cv, x=feat(cv.x))
-    rel = tuple(i for i, c in enumerate(ch) if c in OUTPUT_CHANNELS) if args.relative else ()
+    rel = relative_positions(dataclasses.replace(dc, outputs_relative=args.relative))
     norm = Normaliser.fit(ct.x[ct.y == 0], rel)
     counts = np.bincount(ct.y, minlength=len(DEFAULT_CLASSES))
     weights = torch.tensor(_class_weights(counts, dc.none_weight), dtype=torch.float32)
@@ -169,8 +175,7 @@ def other(path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable)
             continue
         lp = log_p(feat(x))
         ev = fault_evidence_batch(lp, 0)
-        stop = f.onset_usec if f.onset_usec is not None else None
-        pre = ev[t < stop] if stop is not None else ev
+        pre = ev if f.onset_usec is None else ev[t < f.onset_usec]
         if len(pre):
             normal_peaks.append(float(pre.max()))
         if f.onset_usec is None or f.fault_class.kind != "prop_loss":

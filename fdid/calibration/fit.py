@@ -150,9 +150,10 @@ def fit_parts(
         # low-pass) has a few hundred independent values in 30 min, too few for its tail; on
         # ArduCopter SITL the vehicle's own took its false alarms from 1 to 15 in 1.2 h
         # (docs/learning_experiments.md §27)
-        keep = {k: floors[k] for k in ("trim_threshold",) if k in floors}
+        trim = floors.get("trim_threshold")
         floors = {k: MIN_EVIDENCE for k in ("fault_threshold", "slow_threshold") if k in floors}
-        floors.update(keep)
+        if trim is not None:
+            floors["trim_threshold"] = trim
     thresholds = choose_trigger_thresholds(
         scores, evidence, hours, decision, rule, floors, drops=drops, trims=trims
     )
