@@ -8,9 +8,11 @@ past it.
     .venv/bin/python tools/outputs_probe.py accel,gyro,outputs [thrust] [--relative] [--sitl DIR]
 
 ``--relative`` (docs/learning_experiments.md §27) takes the outputs relative to their level in each
-window (fdid.windows.relative_to_window). ``--sitl DIR`` also scores a campaign of another vehicle
-(``python -m fdid.bench.sitl_campaign``) at the same threshold: its normal flights' peaks and its
-propeller losses' delays, and whether the first window past the threshold names the motors right.
+window (fdid.windows.relative_to_window); ``--hover TAU`` (§28) takes them less the hover command
+learnt in flight (fdid.hover, time constant TAU s) instead. ``--sitl DIR`` also scores a campaign
+of another vehicle (``python -m fdid.bench.sitl_campaign``) at the same threshold: its normal
+flights' peaks and its propeller losses' delays, and whether the first window past the threshold
+names the motors right.
 
 ``thrust`` (docs/learning_experiments.md §21) appends one channel to each window: the log of the
 measured specific force over the thrust the four commands ask for (fdid.thrust's ratio, the lag
@@ -29,8 +31,9 @@ import torch
 from torch import nn
 
 from fdid.classes import DEFAULT_CLASSES
-from fdid.dataset import load_campaign, split_flights
+from fdid.dataset import FlightData, load_campaign, split_flights
 from fdid.decision import fault_evidence_batch
+from fdid.hover import HoverConfig, hover_relative
 from fdid.learn.config import OptimConfig, consistent, load_config
 from fdid.learn.data import classifier_windows
 from fdid.learn.models import Dclnn
@@ -51,6 +54,7 @@ def main() -> None:
     ap.add_argument("channels", nargs="?", default="accel,gyro,outputs")
     ap.add_argument("thrust", nargs="?", choices=["thrust"])
     ap.add_argument("--relative", action="store_true")
+    ap.add_argument("--hover", type=float, default=None, metavar="TAU")
     ap.add_argument("--sitl", default=None)
     ap.add_argument("--save", default=None, help="write the network, normaliser and threshold")
     ap.add_argument("--load", default=None, help="score --sitl with a --save'd probe, no training")
@@ -87,11 +91,11 @@ def main() -> None:
         net.eval()
         norm = Normaliser.from_dict(saved["norm"])
         thr = saved["thr"] if args.sitl_threshold is None else args.sitl_threshold
-        other(args.sitl, thr, ch, feat, lambda x: _log_p(net, norm, x))
+        other(args.sitl, thr, ch, feat, lambda x: _log_p(net, norm, x), args.hover)
         return
-    flights = load_campaign("data/campaigns/train", 100.0, workers=1, progress=False)
+    flights = _load("data/campaigns/train", args.hover)
     train_f, val_f = split_flights(flights, 0.15, 0)
-    normal = load_campaign("data/campaigns/val-normal", 100.0, workers=1, progress=False)[:60]
+    normal = _load("data/campaigns/val-normal", args.hover)[:60]
     ct = classifier_windows(train_f, dc, rng)
     cv = classifier_windows(val_f, dc, rng)
     ct = dataclasses.replace(ct, x=feat(ct.x))
@@ -151,7 +155,19 @@ def main() -> None:
     for k, v in sorted(delays.items()):
         print(k, [None if d is None else round(d) for d in v])
     if args.sitl:
-        other(args.sitl, thr, ch, feat, log_p)
+        other(args.sitl, thr, ch, feat, log_p, args.hover)
+
+
+def _load(path: str, hover: float | None) -> list[FlightData]:
+    """A campaign's flights, their outputs less the hover estimate with ``hover`` (its tau)."""
+    flights = load_campaign(path, 100.0, workers=1, progress=False)
+    if hover is None:
+        return flights
+    cfg = HoverConfig(tau_s=hover)
+    for f in flights:
+        if f.outputs is not None:
+            f.outputs = hover_relative(f.outputs, f.grid_rate_hz, cfg)
+    return flights
 
 
 def _log_p(net: nn.Module, norm: Normaliser, x: np.ndarray) -> np.ndarray:
@@ -165,9 +181,11 @@ def _log_p(net: nn.Module, norm: Normaliser, x: np.ndarray) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, len(DEFAULT_CLASSES)))
 
 
-def other(path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable) -> None:
+def other(
+    path: str, thr: float, ch: list[int], feat: Callable, log_p: Callable, hover: float | None
+) -> None:
     """Another vehicle's campaign at the F450's threshold: normal peaks, loss delays, names."""
-    flights = [f for f in load_campaign(path, 100.0, workers=1, progress=False) if f.has_outputs]
+    flights = [f for f in _load(path, hover) if f.has_outputs]
     normal_peaks, rows = [], []
     for f in flights:
         x, t = f.windows(25, 2, ch)
