@@ -19,11 +19,11 @@ from fdid.classes import FaultClass, parse_class
 from fdid.decision import Decider, DecisionConfig
 from fdid.errors import BundleError
 from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
+from fdid.hover import HoverConfig
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
-from fdid.trim import OUTPUTS as TRIM_OUTPUTS
 from fdid.trim import new_rows, trim_series
-from fdid.windows import Normaliser, channel_indices
+from fdid.windows import Normaliser, channel_indices, command_columns, reads_hover
 
 MANIFEST = "manifest.json"
 FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
@@ -67,7 +67,7 @@ class Bundle:
     @property
     def trim_columns(self) -> list[int]:
         """The motor commands' columns in this bundle's windows (the trim trigger's input)."""
-        return [self.channels.index(c) for c in TRIM_OUTPUTS]
+        return command_columns(self.channels)
 
     def new_commands(self, raw_windows: np.ndarray) -> np.ndarray:
         """(B, window, C) raw windows → (B, stride, 4) the commands of the rows each window
@@ -230,8 +230,20 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
             thrust_drop = WindowDrop(decision.thrust_drop(), channels, window, rate)
         except ValueError as e:
             raise BundleError(f"{mpath}: thrust trigger: {e}") from None
-    if trim_threshold is not None and any(c not in channels for c in TRIM_OUTPUTS):
-        raise BundleError(f"{mpath}: the trim trigger needs the four motor outputs as channels")
+    if trim_threshold is not None:
+        try:
+            command_columns(channels)
+        except ValueError:
+            raise BundleError(
+                f"{mpath}: the trim trigger needs the four motor outputs as channels"
+            ) from None
+    if reads_hover(channels):
+        made = ((m["input"].get("outputs") or {}).get("hover")) or {}
+        if made != HoverConfig().as_dict():
+            raise BundleError(
+                f"{mpath}: its models read the commands less a hover estimate made as {made}; "
+                f"this fdid makes it as {HoverConfig().as_dict()} (fdid.hover)"
+            )
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")
     detector = _session(d / m["detector"]["file"], threads, batch)

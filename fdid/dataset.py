@@ -23,7 +23,7 @@ import logging
 import os
 import re
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,13 +32,20 @@ import numpy as np
 from fdid.airborne import gate_windows, spans_of_frames
 from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
+from fdid.hover import HoverConfig, hover_relative
 from fdid.imu import IMU_SOURCES
 from fdid.motor_outputs import PLAUSIBLE_PWM_US, OutputMap, pair_with_imu
 from fdid.recording import SUFFIXES, open_recording
 from fdid.recording.model import rate_of
 from fdid.resample import resample_array
 from fdid.tlog import OutputSeries, imu_of_frames, outputs_of_frames, read_frames
-from fdid.windows import anchored_window_ends, grid_index, needs_outputs, windows_ending_at
+from fdid.windows import (
+    anchored_window_ends,
+    grid_index,
+    needs_outputs,
+    reads_hover,
+    windows_ending_at,
+)
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
@@ -65,6 +72,7 @@ class FlightData:
     imu_rate_hz: float | None = None  # the recording's own IMU rate (before resampling), if known
     outputs: np.ndarray | None = None  # (M, 4) motor commands 0..1 beside ``values``, if any
     outputs_source: str | None = None  # the message they came from
+    _hover: np.ndarray | None = field(default=None, repr=False, compare=False)  # (M, 4) cached
 
     @property
     def grid_rate_hz(self) -> float:
@@ -149,13 +157,23 @@ class FlightData:
         return self.outputs is not None
 
     def channel_values(self, channels: list[int]) -> np.ndarray:
-        """(M, C) the ``channels`` (indices into the 13 of :data:`fdid.windows.CHANNEL_NAMES`);
-        a DataError when they include the motor outputs and the recording has none."""
+        """(M, C) the ``channels`` (indices into :data:`fdid.windows.CHANNEL_NAMES`; the
+        commands less the hover estimate learnt over the flight from the warm-up's end, as the
+        daemon does row by row); a DataError when they include the motor outputs and the
+        recording has none."""
         if not needs_outputs(channels):
             return self.values[:, channels]
         if self.outputs is None:
             raise DataError(f"{self.name}: the recording has no motor outputs")
-        return np.concatenate([self.values, self.outputs], axis=1)[:, channels]
+        parts = [self.values, self.outputs]
+        if reads_hover(channels):
+            if self._hover is None or len(self._hover) != len(self.outputs):
+                # from the warm-up's end, as the daemon's replay starts a second in
+                late = self.time_usec >= self.time_usec[0] + WARMUP_S * 1e6
+                seen = np.where(late[:, None], self.outputs, np.nan)
+                self._hover = hover_relative(seen, self.grid_rate_hz, HoverConfig())
+            parts.append(self._hover)
+        return np.concatenate(parts, axis=1)[:, channels]
 
     def windows(
         self, window: int, stride: int, channels: list[int]
@@ -221,6 +239,7 @@ class FlightData:
             segment=self.segment[keep],
             outputs=None if self.outputs is None else self.outputs[keep],
             spans=spans,
+            _hover=None,  # learnt afresh from the slice's start
         )
 
     def normal_runs(

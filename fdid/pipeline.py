@@ -17,9 +17,17 @@ import numpy as np
 
 from fdid.bundle import Bundle
 from fdid.events import Event
+from fdid.hover import HoverConfig, HoverEstimate
 from fdid.imu import ImuSample
 from fdid.resample import Resampler
-from fdid.windows import IMU_CHANNELS, grid_index_of, needs_outputs
+from fdid.windows import (
+    HOVER_CHANNELS,
+    IMU_CHANNELS,
+    OUTPUT_CHANNELS,
+    grid_index_of,
+    needs_outputs,
+    reads_hover,
+)
 
 NO_MOTORS = (float("nan"),) * 4  # a sample's motor outputs where there are none
 
@@ -64,6 +72,38 @@ def pad_window(rows: np.ndarray, window: int, mode: str) -> np.ndarray:
     return np.pad(rows, ((window - n, 0), (0, 0)), mode="reflect")
 
 
+class RowBuilder:
+    """A bundle's grid rows from the measured channels the resampler interpolates: as they are,
+    or, for a bundle reading the commands less the hover estimate (:mod:`fdid.hover`), with the
+    estimate updated on each row and taken off. The estimate lives as long as the pipeline, a
+    property of the vehicle, not of one window or one decision."""
+
+    def __init__(self, channels: tuple[int, ...], rate_hz: float) -> None:
+        self.channels = channels
+        self.hover = HoverEstimate(HoverConfig(), rate_hz) if reads_hover(channels) else None
+        if self.hover is None:
+            self.measured = channels
+            return
+        raw = {c - len(HOVER_CHANNELS) if c in HOVER_CHANNELS else c for c in channels}
+        self.measured = tuple(sorted(raw | set(OUTPUT_CHANNELS)))
+        n = len(self.measured)
+        self._commands = [self.measured.index(c) for c in OUTPUT_CHANNELS]
+        self._take = [
+            n + HOVER_CHANNELS.index(c) if c in HOVER_CHANNELS else self.measured.index(c)
+            for c in channels
+        ]
+
+    def row(self, measured: np.ndarray) -> np.ndarray | None:
+        """(len(measured),) one grid row → (len(channels),) the bundle's row, None while the
+        hover estimate is not ready or the row's commands are missing."""
+        if self.hover is None:
+            return measured
+        h = self.hover.update(measured[self._commands])
+        if np.isnan(h).any():
+            return None
+        return np.concatenate([measured, h])[self._take]
+
+
 class Pipeline:
     """Push :class:`ImuSample` objects in; get :class:`Event` objects out (``wall_time`` unset)."""
 
@@ -72,6 +112,7 @@ class Pipeline:
         self.config = config or PipelineConfig()
         self._channels = tuple(int(c) for c in bundle.channels)
         self.needs_outputs = needs_outputs(self._channels)
+        self._rows_of = RowBuilder(self._channels, bundle.rate_hz)
         ps = self.config.partial_window_s
         # the fewest fresh rows a window is run on (a whole window where partial ones are off)
         self._min_rows = (
@@ -156,7 +197,7 @@ class Pipeline:
         v = sample.values()
         if self.needs_outputs:
             v = (*v, *(motors or NO_MOTORS))
-        values = np.array([v[i] for i in self._channels], np.float64)
+        values = np.array([v[i] for i in self._rows_of.measured], np.float64)
         grid = self.resampler.push(sample.time_usec, values)
         if self.resampler.generation != self._generation:  # a gap or reboot: refill the window
             self._generation = self.resampler.generation
@@ -166,8 +207,14 @@ class Pipeline:
         b = self.bundle
         w = b.window
         ring = self._ring
-        for t_usec, g in grid:
+        for t_usec, measured in grid:
             self.stats["grid"] += 1
+            g = self._rows_of.row(measured)
+            if g is None:  # no hover estimate yet: as missing outputs, the IMU path has it
+                self._rows = 0
+                self._since_window = -1
+                self._skipped = None
+                continue
             k = self._rows % w
             ring[k] = g
             ring[k + w] = g

@@ -16,15 +16,35 @@ CHANNEL_GROUPS: dict[str, tuple[int, ...]] = {
     "gyro": (3, 4, 5),
     "mag": (6, 7, 8),
     "outputs": (9, 10, 11, 12),  # motors 1-4's commands, 0..1 (fdid.motor_outputs)
+    "hover": (13, 14, 15, 16),  # the same less the hover command learnt in flight (fdid.hover)
 }
 CHANNEL_NAMES = (
     "accel_x_mss", "accel_y_mss", "accel_z_mss",
     "gyro_x_rads", "gyro_y_rads", "gyro_z_rads",
     "mag_x_gauss", "mag_y_gauss", "mag_z_gauss",
     "motor1_cmd", "motor2_cmd", "motor3_cmd", "motor4_cmd",
+    "motor1_hover", "motor2_hover", "motor3_hover", "motor4_hover",
 )  # fmt: skip
-IMU_CHANNELS = 9  # channels 0-8 come from the IMU sample; 9-12 from the motor outputs
+IMU_CHANNELS = 9  # channels 0-8 come from the IMU sample; 9-16 from the motor outputs
 OUTPUT_CHANNELS = CHANNEL_GROUPS["outputs"]
+HOVER_CHANNELS = CHANNEL_GROUPS["hover"]
+RAW_CHANNELS = 13  # 0-12 are measured; 13-16 are computed from 9-12 row by row (fdid.hover)
+
+
+def reads_hover(channels: list[int] | tuple[int, ...]) -> bool:
+    """True when the models read the commands less the hover estimate (channels 13-16)."""
+    return any(c in HOVER_CHANNELS for c in channels)
+
+
+def command_columns(channels: list[int] | tuple[int, ...]) -> list[int]:
+    """Positions in ``channels`` of the four motors' commands, as they are or less the hover
+    estimate (one motor's command against the others' is the same in both: fdid.trim reads
+    either); a ValueError where neither is there whole."""
+    ch = list(channels)
+    for group in (OUTPUT_CHANNELS, HOVER_CHANNELS):
+        if all(c in ch for c in group):
+            return [ch.index(c) for c in group]
+    raise ValueError("the four motor outputs are not among the channels")
 
 
 def needs_outputs(channels: list[int] | tuple[int, ...]) -> bool:
@@ -33,16 +53,18 @@ def needs_outputs(channels: list[int] | tuple[int, ...]) -> bool:
 
 
 def channel_indices(groups: list[str] | tuple[str, ...]) -> list[int]:
-    """``["accel", "gyro"]`` → indices into the thirteen channels (nine of the IMU sample, then
-    the four motor outputs), in the fixed order."""
+    """``["accel", "gyro"]`` → indices into the channels of :data:`CHANNEL_NAMES` (nine of the
+    IMU sample, the four motor outputs, then those less the hover estimate), in the fixed order."""
     out: list[int] = []
     for g in groups:
         if g not in CHANNEL_GROUPS:
-            raise ValueError(f"unknown channel group {g!r}: choose from accel, gyro, mag, outputs")
+            raise ValueError(
+                f"unknown channel group {g!r}: choose from accel, gyro, mag, outputs, hover"
+            )
         out.extend(CHANNEL_GROUPS[g])
     if not out or len(set(out)) != len(out):
         raise ValueError(
-            "channels: name each of accel, gyro, mag, outputs at most once, at least one"
+            "channels: name each of accel, gyro, mag, outputs, hover at most once, at least one"
         )
     if all(c >= IMU_CHANNELS for c in out):
         raise ValueError("channels: the motor outputs go beside the IMU, not alone")

@@ -186,6 +186,11 @@ def consistent(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError("data.classify_from_s must be in [0, classify_after_s)")
     if cfg.data.outputs_relative and "outputs" not in cfg.data.channels:
         raise ConfigError("data.outputs_relative needs the outputs among data.channels")
+    if cfg.decision.thrust_trigger and "outputs" not in cfg.data.channels:
+        raise ConfigError(
+            "decision.thrust_trigger reads the commands as they are: put outputs among "
+            "data.channels"
+        )
     if cfg.data.early_repeats < 0 or cfg.data.early_s < 0:
         raise ConfigError("data.early_repeats and data.early_s must be ≥ 0")
     hn = cfg.hard_negatives

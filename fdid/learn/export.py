@@ -18,6 +18,7 @@ import torch
 from fdid import __version__
 from fdid.bundle import CLASSIFIER, DETECTOR, FORMAT, MANIFEST, NAMER, sha256_file
 from fdid.errors import BundleError, DataError
+from fdid.hover import HoverConfig
 from fdid.learn.config import TrainConfig, from_dict
 from fdid.learn.models import AutoEnc, Dclnn, ErrorHead, ProbHead
 
@@ -112,7 +113,8 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
                 f"(> {PARITY_TOL:g}); bundle not written"
             )
     meta = state.get("meta", {})
-    outputs = "outputs" in dc.channels
+    outputs = "outputs" in dc.channels or "hover" in dc.channels
+    hover = {"hover": HoverConfig().as_dict()} if "hover" in dc.channels else {}
     manifest = {
         "format": FORMAT,
         "fdid_version": __version__,
@@ -123,9 +125,10 @@ def export(ckpt: Path, out: Path, command: str = "") -> dict:
             "stride": dc.stride,
             "source": dc.source,
             "units": "SI: accel m/s², gyro rad/s, mag gauss; body axes FRD"
-            + ("; outputs: each motor's command 0..1 of its PWM range" if outputs else ""),
+            + ("; outputs: each motor's command 0..1 of its PWM range" if outputs else "")
+            + ("; hover: the command less the hover command learnt in flight" if hover else ""),
             "inputs": ["imu", "outputs"] if outputs else ["imu"],
-            **({"outputs": OUTPUTS_INPUT} if outputs else {}),
+            **({"outputs": {**OUTPUTS_INPUT, **hover}} if outputs else {}),
         },
         "normalisation": state["normalisation"],
         "detector": {

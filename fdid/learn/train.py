@@ -32,9 +32,8 @@ from fdid.learn.infer import OrtScorer
 from fdid.learn.models import AutoEnc, Dclnn
 from fdid.scoring import Mahalanobis, choose_trigger_thresholds
 from fdid.thrust import WindowDrop
-from fdid.trim import OUTPUTS as TRIM_OUTPUTS
 from fdid.trim import new_rows, trim_series
-from fdid.windows import OUTPUT_CHANNELS, Normaliser, channel_indices
+from fdid.windows import OUTPUT_CHANNELS, Normaliser, channel_indices, command_columns
 
 log = logging.getLogger(__name__)
 NONE = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")  # "no fault" index
@@ -283,8 +282,7 @@ def thresholds_from_scorers(
         drops = [drop(x) for x in flights]
     trims, trim_hours = None, hours
     if d.trim_trigger:  # raw windows, one decision per run, as the daemon computes it
-        cols = channel_indices(cfg.data.channels)
-        tcols = [cols.index(c) for c in TRIM_OUTPUTS]
+        tcols = command_columns(channel_indices(cfg.data.channels))
         more, more_hours = threshold_windows(list(trim_flights or []), cfg.data, cfg.data.stride)
         trims = [
             trim_series(new_rows(x, cfg.data.stride, tcols), d.trim_tau_s, cfg.data.rate_hz)
