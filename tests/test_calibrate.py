@@ -214,6 +214,30 @@ def test_bad_arguments_are_one_clear_error(args, says, tmp_path, capsys):
     assert says in capsys.readouterr().err
 
 
+def test_normalisation_asked_for_is_the_one_used(vehicle_flights, tmp_path, capsys):
+    """``--normalisation base``: only the base's is tried, and the bundles keep its mean and
+    spread; the report says it was asked for."""
+    from fdid.bundle import load_bundle
+    from fdid.cli import main
+
+    out = tmp_path / "bundle"
+    rc = main(["calibrate", "--models", str(MODELS), "--logs", str(vehicle_flights),
+               "--out", str(out), "--normalisation", "base"])  # fmt: skip
+    assert rc == 0
+    for sub in ("", "outputs"):
+        cal = json.loads((out / sub / "manifest.json").read_text())["calibration"]
+        assert cal["normalisation"] == "base"
+        assert set(cal["normalisation_candidates"]) == {"base"}
+        b, base = load_bundle(out / sub), load_bundle(MODELS / sub)
+        np.testing.assert_array_equal(b.normaliser.mean, base.normaliser.mean)
+        np.testing.assert_array_equal(b.normaliser.std, base.normaliser.std)
+    assert "normalisation: the base's (--normalisation base; held out" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:  # argparse: a usage error
+        main(["calibrate", "--logs", str(vehicle_flights), "--out", str(tmp_path / "x"),
+              "--normalisation", "mine"])  # fmt: skip
+    assert e.value.code == 2
+
+
 def test_the_held_out_flights_choose_the_normalisation():
     from fdid.calibration.fit import Candidate, HeldOut, best
     from fdid.windows import Normaliser

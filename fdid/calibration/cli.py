@@ -77,11 +77,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the held-out false-alarm rate in the report says how safe. Default: never below the "
         "base's",
     )
+    p.add_argument(
+        "--normalisation",
+        choices=("held-out", "vehicle", "base"),
+        default="held-out",
+        help="how the inputs are normalised: 'vehicle' fits each channel's mean and spread on "
+        "these flights, 'base' keeps the base bundle's, 'held-out' (default) tries both and "
+        "keeps the one whose held-out flights alarm least. Normal flights cannot show what a "
+        "normalisation does to naming a fault: where the base bundle's inputs are already "
+        "relative to the vehicle (its motor commands less the hover learnt in flight), 'base' "
+        "keeps what its networks learnt a loss looks like",
+    )
     p.add_argument("--source", default=None, help="IMU source (default: the bundle's)")
 
 
 def run(args: argparse.Namespace) -> int:
     from fdid.bundles import OUTPUTS_DIR, load_models, needs_outputs
+    from fdid.calibration import fit as cf
     from fdid.calibration import report as rep
     from fdid.calibration.checks import check_flight
     from fdid.calibration.write import base_entry
@@ -112,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         "target_false_alarms_per_hour": target,
         "threshold_rule": rule,
         "thresholds_below_base": bool(args.below_base),
+        "normalisation": args.normalisation,
         "bundles": [],
         "warnings": [],
     }
@@ -128,8 +141,9 @@ def run(args: argparse.Namespace) -> int:
                     "calibrated, and the daemon will run the IMU-only one on this vehicle"
                 )
                 continue
+        which = cf.NORMALISATIONS if args.normalisation == "held-out" else (args.normalisation,)
         section, fit_checks = _calibrate(
-            bundle, label, use, dest, target, rule, report, args.below_base
+            bundle, label, use, dest, target, rule, report, args.below_base, which
         )
         for name, why in fit_checks.items():
             c = next((c for c in checks if c.name == name), None)
@@ -155,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _calibrate(
-    bundle, label, flights, dest, target, rule, report, below_base=False
+    bundle, label, flights, dest, target, rule, report, below_base=False, which=None
 ) -> tuple[dict, dict[str, str]]:
     """Fit one bundle; flights that look like a fault when held out are left out once, and the
     fit done again without them. Returns its report section and those flights' reasons."""
@@ -187,7 +201,9 @@ def _calibrate(
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        cands = cf.candidates(bundle, runs, target, rule, _progress(label), below_base)
+        cands = cf.candidates(
+            bundle, runs, target, rule, _progress(label), below_base, which or cf.NORMALISATIONS
+        )
         chosen = cf.best(cands)
         norm, runs, held = chosen.norm, chosen.runs, chosen.held
         log.info(

@@ -266,6 +266,9 @@ def _gate_quantile(bundle: Bundle) -> float:
     return float((gate.get("choice") or {}).get("quantile", DEFAULT_QUANTILE))
 
 
+NORMALISATIONS = ("vehicle", "base")  # the vehicle's own mean and spread; the base bundle's
+
+
 @dataclass
 class Candidate:
     """One way to normalise the vehicle's windows, with its flights held out one at a time."""
@@ -295,17 +298,23 @@ def candidates(
     rule: str,
     progress: Callable[[int, int], None] | None = None,
     below_base: bool = False,
+    which: tuple[str, ...] = NORMALISATIONS,
 ) -> list[Candidate]:
     """Both normalisations, each held out flight by flight. The vehicle's own brings a
     vehicle's normal flight to where the base's training flight was (motor commands above all:
     hover throttle differs from vehicle to vehicle); the base's keeps what the networks learnt
     about sizes (a bigger vehicle turns more slowly). Which travels better differs by vehicle
-    and bundle, so the held-out flights choose (:func:`best`)."""
+    and bundle, so the held-out flights choose (:func:`best`); ``which`` names the ones to try
+    (``fdid calibrate --normalisation``)."""
+    if not which or any(w not in NORMALISATIONS for w in which):
+        raise ValueError(f"normalisations: choose from {NORMALISATIONS}")
     out = []
-    for name, norm in (
-        ("vehicle", fit_normaliser(runs, bundle.normaliser.relative)),
-        ("base", bundle.normaliser),
-    ):
+    for name in which:
+        norm = (
+            fit_normaliser(runs, bundle.normaliser.relative)
+            if name == "vehicle"
+            else bundle.normaliser
+        )
         scored = score_runs(bundle, norm, runs)
         held = leave_one_out(bundle, scored, norm, target_per_hour, rule, progress, below_base)
         out.append(Candidate(name, norm, scored, held))

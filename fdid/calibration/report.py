@@ -131,7 +131,9 @@ def text(report: dict[str, Any]) -> str:
                 for k, v in nz.items()
                 if k != "chosen"
             )
-            lines.append(f"  normalisation: the {nz['chosen']}'s (held out, {tried})")
+            asked = len(nz) == 2  # one tried: asked for with --normalisation
+            how = f"--normalisation {nz['chosen']}; held out" if asked else "held out"
+            lines.append(f"  normalisation: the {nz['chosen']}'s ({how}, {tried})")
         th = ", ".join(
             f"{n} {v['value']:.3f} (base {v['base']:.3f})"
             for n, v in b["thresholds"].items()
