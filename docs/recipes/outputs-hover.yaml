@@ -6,7 +6,9 @@
 # command row by row, in the daemon as in training: a vehicle's own hover level (0.40 on the
 # simulated F450, 0.59 on ArduCopter SITL's quad) reads as zero, and the collective's distance from
 # hover, which tells a loss from a hard manoeuvre, stays. The first second above 0.2 has no
-# estimate: the IMU-only path decides there.
+# estimate: the IMU-only path decides there. Not shipped (§28): 5-40 times fewer false alarms on
+# vehicles it never saw, but on the F450 test campaigns p95 167.6 against 130.4 ms and 4 false
+# alarms against 2. Calibrate it with `fdid calibrate --normalisation base`.
 #   fdid train --config docs/recipes/outputs-hover.yaml --data data/campaigns/train \
 #     --val-data data/campaigns/val-normal --namer-data data/campaigns/train-partial \
 #     --namer-data data/campaigns/train-b --out data/checkpoints/outputs-hover
