@@ -239,10 +239,11 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
             ) from None
     if reads_hover(channels):
         made = ((m["input"].get("outputs") or {}).get("hover")) or {}
-        if made != HoverConfig().as_dict():
+        ours = HoverConfig().as_dict()
+        if made != ours:
             raise BundleError(
                 f"{mpath}: its models read the commands less a hover estimate made as {made}; "
-                f"this fdid makes it as {HoverConfig().as_dict()} (fdid.hover)"
+                f"this fdid makes it as {ours} (fdid.hover)"
             )
     if inv_cov.shape != (len(mean), len(mean)):
         raise BundleError(f"{mpath}: Mahalanobis mean and inverse covariance disagree in shape")

@@ -167,7 +167,7 @@ class FlightData:
             raise DataError(f"{self.name}: the recording has no motor outputs")
         parts = [self.values, self.outputs]
         if reads_hover(channels):
-            if self._hover is None or len(self._hover) != len(self.outputs):
+            if self._hover is None:
                 # from the warm-up's end, as the daemon's replay starts a second in
                 late = self.time_usec >= self.time_usec[0] + WARMUP_S * 1e6
                 seen = np.where(late[:, None], self.outputs, np.nan)

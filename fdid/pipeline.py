@@ -79,7 +79,6 @@ class RowBuilder:
     property of the vehicle, not of one window or one decision."""
 
     def __init__(self, channels: tuple[int, ...], rate_hz: float) -> None:
-        self.channels = channels
         self.hover = HoverEstimate(HoverConfig(), rate_hz) if reads_hover(channels) else None
         if self.hover is None:
             self.measured = channels

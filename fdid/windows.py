@@ -28,7 +28,6 @@ CHANNEL_NAMES = (
 IMU_CHANNELS = 9  # channels 0-8 come from the IMU sample; 9-16 from the motor outputs
 OUTPUT_CHANNELS = CHANNEL_GROUPS["outputs"]
 HOVER_CHANNELS = CHANNEL_GROUPS["hover"]
-RAW_CHANNELS = 13  # 0-12 are measured; 13-16 are computed from 9-12 row by row (fdid.hover)
 
 
 def reads_hover(channels: list[int] | tuple[int, ...]) -> bool:

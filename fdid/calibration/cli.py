@@ -128,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         "bundles": [],
         "warnings": [],
     }
+    which = cf.NORMALISATIONS if args.normalisation == "held-out" else (args.normalisation,)
     pairs = [("IMU-only", models.imu, out)]
     if models.outputs is not None:
         pairs.append(("motor-outputs", models.outputs, out / OUTPUTS_DIR))
@@ -141,7 +142,6 @@ def run(args: argparse.Namespace) -> int:
                     "calibrated, and the daemon will run the IMU-only one on this vehicle"
                 )
                 continue
-        which = cf.NORMALISATIONS if args.normalisation == "held-out" else (args.normalisation,)
         section, fit_checks = _calibrate(
             bundle, label, use, dest, target, rule, report, args.below_base, which
         )
@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _calibrate(
-    bundle, label, flights, dest, target, rule, report, below_base=False, which=None
+    bundle, label, flights, dest, target, rule, report, below_base, which
 ) -> tuple[dict, dict[str, str]]:
     """Fit one bundle; flights that look like a fault when held out are left out once, and the
     fit done again without them. Returns its report section and those flights' reasons."""
@@ -201,9 +201,7 @@ def _calibrate(
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        cands = cf.candidates(
-            bundle, runs, target, rule, _progress(label), below_base, which or cf.NORMALISATIONS
-        )
+        cands = cf.candidates(bundle, runs, target, rule, _progress(label), below_base, which)
         chosen = cf.best(cands)
         norm, runs, held = chosen.norm, chosen.runs, chosen.held
         log.info(
