@@ -34,11 +34,11 @@ from fdid.classes import FaultClass, class_of_label
 from fdid.errors import DataError
 from fdid.hover import HoverConfig, hover_relative
 from fdid.imu import IMU_SOURCES
-from fdid.motor_outputs import PLAUSIBLE_PWM_US, OutputMap, pair_with_imu
+from fdid.motor_outputs import PLAUSIBLE_PWM_US, OutputMap, pair_as_arrived, pair_with_imu
 from fdid.recording import SUFFIXES, open_recording
 from fdid.recording.model import rate_of
 from fdid.resample import resample_array
-from fdid.tlog import OutputSeries, imu_of_frames, outputs_of_frames, read_frames
+from fdid.tlog import ImuSeries, OutputSeries, imu_of_frames, outputs_of_frames, read_frames
 from fdid.windows import (
     anchored_window_ends,
     grid_index,
@@ -49,7 +49,8 @@ from fdid.windows import (
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
-CACHE_VERSION = 4  # 2: airborne spans; 3: the grid starts past a multiple of its period; 4: outputs
+CACHE_VERSION = 5  # 2: airborne spans; 3: grid past a multiple of its period; 4: outputs;
+# 5: a tlog's outputs paired in arrival order
 UNLABELLED = {"fault": {"kind": "none", "motors": []}, "unlabelled": True}
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
@@ -314,7 +315,7 @@ def _decode_one(args: tuple[str, str, float]) -> str:
         outs = _recording_outputs(rec, omap)
     values = series.values
     if outs is not None:  # paired with each IMU sample, then resampled with it, as live
-        paired = pair_with_imu(series.time_usec, outs.time_usec, outs.motors)
+        paired = _paired(series, outs)
         values = np.concatenate([values, paired], axis=1)
     t, v, seg = resample_array(series.time_usec, values, rate_hz)
     extra = {} if outs is None else {"outputs": v[:, 9:].astype(np.float32)}
@@ -348,6 +349,17 @@ def _output_map(label_path: Path) -> OutputMap:
         )
     except (OSError, ValueError, TypeError, AttributeError):
         return OutputMap()
+
+
+def _paired(series: ImuSeries, outs: OutputSeries) -> np.ndarray:
+    """Each IMU sample's motor outputs as the daemon pairs them reading the recording in order:
+    a tlog's in arrival order (an output stamped with an IMU sample's time but sent after it
+    goes with the next sample), a .bin/.ulg's in time order (it has no other)."""
+    if series.arrival is not None and outs.arrival is not None:
+        return pair_as_arrived(
+            series.time_usec, series.arrival, outs.time_usec, outs.arrival, outs.motors
+        )
+    return pair_with_imu(series.time_usec, outs.time_usec, outs.motors)
 
 
 def _recording_outputs(rec: Any, omap: OutputMap) -> OutputSeries | None:

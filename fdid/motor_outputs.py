@@ -205,3 +205,44 @@ def pair_with_imu(
     ok = (k >= 0) & (imu_usec - t[np.maximum(k, 0)] <= int(stale_s * 1e6))
     paired[ok] = v[k[ok]]
     return paired
+
+
+def pair_as_arrived(
+    imu_usec: np.ndarray,
+    imu_arrival: np.ndarray,
+    out_usec: np.ndarray,
+    out_arrival: np.ndarray,
+    out_motors: np.ndarray,
+    stale_s: float = 0.1,
+    keep: int = 64,
+) -> np.ndarray:
+    """:func:`pair_with_imu` as the daemon pairs a recording it reads in order: each IMU sample
+    gets the latest outputs at or before its time *among those that arrived before it*
+    (``*_arrival``: each sample's position in the recording, e.g. its byte offset). An output
+    stamped with an IMU sample's time but sent after it is paired with the next sample, as live.
+
+    Outputs in time order (the usual case) are paired with arrays; otherwise the samples are run
+    through :class:`OutputAligner` in arrival order, which is what the daemon does."""
+    n, m = len(imu_usec), out_motors.shape[1] if out_motors.ndim == 2 else 0
+    paired = np.full((n, m), np.nan)
+    if len(out_usec) == 0 or n == 0:
+        return paired
+    arrived = np.searchsorted(out_arrival, imu_arrival, side="left")  # outputs before each
+    if np.all(np.diff(out_usec) > 0) and np.all(np.diff(out_arrival) > 0):
+        k = np.minimum(np.searchsorted(out_usec, imu_usec, side="right"), arrived) - 1
+        ok = (k >= 0) & (k >= arrived - keep)  # the aligner keeps the latest ``keep``
+        ok &= imu_usec - out_usec[np.maximum(k, 0)] <= int(stale_s * 1e6)
+        paired[ok] = out_motors[k[ok]]
+        return paired
+    aligner = OutputAligner(stale_s, keep)
+    order = np.argsort(out_arrival, kind="stable")
+    j = 0
+    for i in np.argsort(imu_arrival, kind="stable"):
+        while j < len(order) and out_arrival[order[j]] < imu_arrival[i]:
+            o = order[j]
+            aligner.push(OutputSample(int(out_usec[o]), tuple(out_motors[o]), "recording"))
+            j += 1
+        s = aligner.at(int(imu_usec[i]))
+        if s is not None:
+            paired[i] = s.motors
+    return paired

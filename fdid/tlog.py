@@ -37,6 +37,7 @@ class ImuSeries:
     values: np.ndarray
     system_id: int
     rejected: int = 0
+    arrival: np.ndarray | None = None  # (N,) each sample's byte offset in a tlog: arrival order
 
 
 def scan_frames(data: bytes) -> list[tuple[int, int, int]]:
@@ -172,6 +173,7 @@ def _series(
     decoder = FrameImuDecoder(mavlink_map, channels)
     times: list[int] = []
     rows: list[tuple[float, ...]] = []
+    starts: list[int] = []
     sysids: Counter[int] = Counter()
     rejected = 0
     for msgid, start, end in frames:
@@ -193,6 +195,7 @@ def _series(
             continue
         times.append(sample.time_usec)
         rows.append(sample.values())
+        starts.append(start)
         sysids[sample.system_id] += 1
     if not times:
         raise DataError(f"{p}: no usable {source} samples")
@@ -202,6 +205,7 @@ def _series(
         np.asarray(rows, np.float64),
         sysids.most_common(1)[0][0],
         rejected,
+        np.asarray(starts, np.int64),
     )
 
 
@@ -213,6 +217,7 @@ class OutputSeries:
     time_usec: np.ndarray
     motors: np.ndarray
     rejected: int = 0
+    arrival: np.ndarray | None = None  # (K,) each sample's byte offset in a tlog: arrival order
 
 
 def outputs_of_frames(
@@ -235,6 +240,7 @@ def outputs_of_frames(
         scanner = FrameScanner({want: mavlink_map[want].crc_extra})
         times: list[int] = []
         rows: list[tuple[float, ...]] = []
+        starts: list[int] = []
         rejected = 0
         ref = reference_usec  # each uint32 time unwrapped against the one before it
         for msgid, start, end in frames:
@@ -253,7 +259,9 @@ def outputs_of_frames(
             ref = s.time_usec
             times.append(s.time_usec)
             rows.append(s.motors)
+            starts.append(start)
         if times:
             t = np.asarray(times, np.int64)
-            return OutputSeries(name, t, np.asarray(rows, np.float64), rejected)
+            at = np.asarray(starts, np.int64)
+            return OutputSeries(name, t, np.asarray(rows, np.float64), rejected, at)
     return None

@@ -68,17 +68,15 @@ def test_replay_builds_the_windows_the_batch_path_builds(hover_models: Path, los
     assert not np.isnan(x).any()
     batch = b.normaliser.apply(x)
     # every whole window the outputs path ran in the hover before the loss is one of the batch
-    # path's: to within what the two already differ by in the commands as they are (a PWM step
-    # here and there, where an output message and an IMU sample share a time stamp: 0.015 of a
-    # spread; after the loss, where the commands jump, a row's shift is more), plus the few rows
-    # the replay starts after the warm-up's second
+    # path's, to within what the two hover estimates differ by (the replay's starts a few rows
+    # after the warm-up's second: 6e-4 of a spread here)
     whole = [w for w in seen if not (w[0] == w[1]).all()]
     assert len(whole) > 100
     flat = batch.reshape(len(batch), -1)
     hover = whole[: len(whole) // 2]  # the loss is at 8 s of 10
     for w in hover[:: max(1, len(hover) // 60)]:
         d = np.abs(flat - w.reshape(-1)).max(axis=1)
-        assert d.min() < 0.03, f"a streamed window is none of the batch's ({d.min():.2e} off)"
+        assert d.min() < 2e-3, f"a streamed window is none of the batch's ({d.min():.2e} off)"
     # and the estimate itself: the daemon's after the flight, the batch's over the same flight
     late = flight.time_usec >= flight.time_usec[0] + WARMUP_S * 1e6
     est = HoverEstimate(HoverConfig(), b.rate_hz)

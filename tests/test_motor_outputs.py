@@ -107,6 +107,50 @@ def test_batch_pairing_is_the_aligners():
     assert np.isnan(got).any(axis=1).sum() > 5  # the dropped stretch is longer than 0.1 s
 
 
+@pytest.mark.parametrize("jitter", [False, True])
+def test_arrival_order_pairing_is_the_daemons(jitter: bool):
+    """pair_as_arrived gives what the daemon's aligner gives reading the recording in order: an
+    output stamped with an IMU sample's time but sent just after it goes with the next sample.
+    In time order the arrays decide; with jitter (and a duplicate) the aligner itself does."""
+    import numpy as np
+
+    from fdid.motor_outputs import pair_as_arrived
+
+    rng = np.random.default_rng(2)
+    imu_t = np.arange(1_000_000, 3_000_000, 5_000)
+    out_t = imu_t[5:-5].copy()  # the same stamps as the IMU samples, as the simulator sends
+    if jitter:
+        swap = rng.choice(len(out_t) - 1, 20, replace=False)
+        out_t[swap], out_t[swap + 1] = out_t[swap + 1], out_t[swap].copy()
+        out_t = np.concatenate([out_t, [out_t[30]]])
+    out_v = rng.random((len(out_t), 4))
+    # the file: each IMU sample, then the output stamped with it (sent after it)
+    imu_at = np.arange(len(imu_t)) * 10
+    out_at = np.searchsorted(imu_t, out_t) * 10 + 5
+    out_at[-1] = out_at[-2] + 1 if jitter else out_at[-1]
+    if jitter:
+        out_at = np.sort(out_at)
+    got = pair_as_arrived(imu_t, imu_at, out_t, out_at, out_v, stale_s=0.1)
+    aligner = OutputAligner(stale_s=0.1)
+    events = sorted(
+        [(int(a), 1, k) for k, a in enumerate(imu_at)]
+        + [(int(a), 0, k) for k, a in enumerate(out_at)]
+    )
+    expect = np.full((len(imu_t), 4), np.nan)
+    for _, is_imu, k in events:
+        if is_imu:
+            s = aligner.at(int(imu_t[k]))
+            if s is not None:
+                expect[k] = s.motors
+        else:
+            aligner.push(OutputSample(int(out_t[k]), tuple(out_v[k]), "SERVO_OUTPUT_RAW"))
+    np.testing.assert_array_equal(got, expect)
+    assert np.isnan(got[:6]).all()  # nothing sent before the 6th IMU sample's output
+    if not jitter:  # each sample has the output stamped with the one before it
+        np.testing.assert_array_equal(got[6:-4], out_v)
+        assert (got[-4:] == out_v[-1]).all()  # the last one, not yet stale
+
+
 def test_a_uint32_series_is_unwrapped_across_the_wrap():
     """A recording's SERVO_OUTPUT_RAW crossing the uint32 wrap stays on the IMU's clock
     (fdid.tlog.outputs_of_frames: each time unwrapped against the one before it)."""

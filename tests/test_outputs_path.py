@@ -131,6 +131,34 @@ def test_with_outputs_the_outputs_path_decides(tiny_models: Path, tmp_path: Path
     assert f"; {n} windows, " in stop  # the last line counts both paths' windows
 
 
+def test_replay_runs_the_outputs_windows_that_training_and_eval_build(
+    tiny_models: Path, tmp_path: Path
+):
+    """Every whole window the outputs path ran in a replay is, to float precision, one that the
+    batch path (training, ``fdid eval``) builds from the same recording: each IMU sample with the
+    outputs that had *arrived* before it. The simulator sends each SERVO_OUTPUT_RAW just after
+    the IMU samples stamped with its time, so pairing by time alone would give the batch path
+    outputs one IMU period fresher than the daemon ever sees."""
+    from fdid.daemon.cli_run import load_pipeline
+    from fdid.dataset import load_logs
+
+    tlog = _fly_tlog(tmp_path)
+    cfg = config.from_mapping({"models": str(tiny_models), "model_gate": False})
+    pipe = load_pipeline(cfg)
+    b = pipe.outputs.bundle
+    seen: list[np.ndarray] = []
+    log_probs = b.log_probabilities
+    b.log_probabilities = lambda x: (seen.append(x[0].copy()), log_probs(x))[1]  # type: ignore[method-assign]
+    Replay(cfg, pipe, io.StringIO()).feed_file(tlog)
+    flight = load_logs(str(tlog), b.rate_hz, workers=1, progress=False)[0]
+    x, _ = flight.windows(b.window, b.stride, b.channels)
+    flat = b.normaliser.apply(x).reshape(len(x), -1)
+    whole = [w for w in seen if not (w[0] == w[1]).all()]  # not padded
+    assert len(whole) > 300
+    off = [float(np.abs(flat - w.reshape(-1)).max(axis=1).min()) for w in whole[::5]]
+    assert max(off) < 1e-5, f"a streamed window is {max(off):.2e} off every batch window"
+
+
 def test_without_outputs_the_imu_path_decides_and_says_so_once(tiny_models: Path, tmp_path):
     replay, events = _replay(tiny_models, _fly_tlog(tmp_path, outputs="none"))
     said = _outputs_events(events)
