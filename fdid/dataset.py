@@ -49,8 +49,8 @@ from fdid.windows import (
 
 log = logging.getLogger(__name__)
 CACHE_DIR = ".fdid-cache"
-CACHE_VERSION = 5  # 2: airborne spans; 3: grid past a multiple of its period; 4: outputs;
-# 5: a tlog's outputs paired in arrival order
+CACHE_VERSION = 6  # 2: airborne spans; 3: grid past a multiple of its period; 4: outputs;
+# 5: a tlog's outputs paired in arrival order; 6: ... with the daemon's hold for them
 UNLABELLED = {"fault": {"kind": "none", "motors": []}, "unlabelled": True}
 WARMUP_S = 1.0  # the first second of a recording is not used (filters and windows settling)
 
@@ -353,8 +353,9 @@ def _output_map(label_path: Path) -> OutputMap:
 
 def _paired(series: ImuSeries, outs: OutputSeries) -> np.ndarray:
     """Each IMU sample's motor outputs as the daemon pairs them reading the recording in order:
-    a tlog's in arrival order (an output stamped with an IMU sample's time but sent after it
-    goes with the next sample), a .bin/.ulg's in time order (it has no other)."""
+    a tlog's in arrival order, each sample held for the outputs stamped with its time until the
+    next sample comes (:func:`~fdid.motor_outputs.pair_as_arrived`), a .bin/.ulg's in time order
+    (it has no other)."""
     if series.arrival is not None and outs.arrival is not None:
         return pair_as_arrived(
             series.time_usec, series.arrival, outs.time_usec, outs.arrival, outs.motors

@@ -182,6 +182,11 @@ class OutputAligner:
         s = self._samples[k - 1]
         return s if time_usec - s.time_usec <= self.stale_us else None
 
+    @property
+    def newest_usec(self) -> int | None:
+        """The time of the newest outputs kept, None if none."""
+        return self._times[-1] if self._times else None
+
     def reset(self) -> None:
         self._times.clear()
         self._samples.clear()
@@ -216,33 +221,73 @@ def pair_as_arrived(
     stale_s: float = 0.1,
     keep: int = 64,
 ) -> np.ndarray:
-    """:func:`pair_with_imu` as the daemon pairs a recording it reads in order: each IMU sample
-    gets the latest outputs at or before its time *among those that arrived before it*
-    (``*_arrival``: each sample's position in the recording, e.g. its byte offset). An output
-    stamped with an IMU sample's time but sent after it is paired with the next sample, as live.
+    """:func:`pair_with_imu` as the daemon pairs a recording it reads in order
+    (``*_arrival``: each sample's position in it, e.g. its byte offset). While the outputs are
+    coming (the newest arrived is fresh at the sample), the daemon holds an IMU sample until
+    outputs stamped at or after it arrive or the next IMU sample does, then pairs it with the
+    latest outputs at or before its time among those arrived: so an output sent just after the
+    IMU samples stamped with its time is paired with them, and one sent a sample later is not.
 
-    Outputs in time order (the usual case) are paired with arrays; otherwise the samples are run
-    through :class:`OutputAligner` in arrival order, which is what the daemon does."""
+    Outputs in time and arrival order (the usual case) are paired with arrays; otherwise the
+    samples are run through :class:`OutputAligner` in arrival order, as the daemon does."""
     n, m = len(imu_usec), out_motors.shape[1] if out_motors.ndim == 2 else 0
     paired = np.full((n, m), np.nan)
     if len(out_usec) == 0 or n == 0:
         return paired
-    arrived = np.searchsorted(out_arrival, imu_arrival, side="left")  # outputs before each
-    if np.all(np.diff(out_usec) > 0) and np.all(np.diff(out_arrival) > 0):
-        k = np.minimum(np.searchsorted(out_usec, imu_usec, side="right"), arrived) - 1
-        ok = (k >= 0) & (k >= arrived - keep)  # the aligner keeps the latest ``keep``
-        ok &= imu_usec - out_usec[np.maximum(k, 0)] <= int(stale_s * 1e6)
+    stale_us = int(stale_s * 1e6)
+    ordered = np.all(np.diff(out_usec) > 0) and np.all(np.diff(out_arrival) > 0)
+    if ordered and np.all(np.diff(imu_arrival) > 0):
+        before = np.searchsorted(out_arrival, imu_arrival, side="left")  # arrived before each
+        newest = np.maximum(before - 1, 0)
+        live = (before > 0) & (imu_usec - out_usec[newest] <= stale_us)
+        nxt = np.append(imu_arrival[1:], np.iinfo(np.int64).max)  # held until the next sample
+        upto = np.where(live, np.searchsorted(out_arrival, nxt, side="left"), before)
+        k = np.minimum(np.searchsorted(out_usec, imu_usec, side="right"), upto) - 1
+        ok = (k >= 0) & (k >= upto - keep)  # the aligner keeps the latest ``keep``
+        ok &= imu_usec - out_usec[np.maximum(k, 0)] <= stale_us
         paired[ok] = out_motors[k[ok]]
         return paired
-    aligner = OutputAligner(stale_s, keep)
+    return _pair_as_the_daemon(
+        imu_usec, imu_arrival, out_usec, out_arrival, out_motors, stale_us, keep, paired
+    )
+
+
+def _pair_as_the_daemon(
+    imu_usec: np.ndarray,
+    imu_arrival: np.ndarray,
+    out_usec: np.ndarray,
+    out_arrival: np.ndarray,
+    out_motors: np.ndarray,
+    stale_us: int,
+    keep: int,
+    paired: np.ndarray,
+) -> np.ndarray:
+    """:func:`pair_as_arrived` sample by sample through an :class:`OutputAligner` (out-of-order
+    or duplicated outputs): outputs in arrival order up to each IMU sample, then, while they are
+    live, up to the first that covers its time or the next IMU sample."""
+    aligner = OutputAligner(stale_us / 1e6, keep)
     order = np.argsort(out_arrival, kind="stable")
+    imus = np.argsort(imu_arrival, kind="stable")
     j = 0
-    for i in np.argsort(imu_arrival, kind="stable"):
+
+    def push_next() -> None:
+        nonlocal j
+        o = order[j]
+        aligner.push(OutputSample(int(out_usec[o]), tuple(out_motors[o]), "recording"))
+        j += 1
+
+    for q, i in enumerate(imus):
+        t = int(imu_usec[i])
         while j < len(order) and out_arrival[order[j]] < imu_arrival[i]:
-            o = order[j]
-            aligner.push(OutputSample(int(out_usec[o]), tuple(out_motors[o]), "recording"))
-            j += 1
-        s = aligner.at(int(imu_usec[i]))
+            push_next()
+        newest = aligner.newest_usec
+        if newest is not None and t - newest <= stale_us:  # live: held for its outputs
+            nxt = imu_arrival[imus[q + 1]] if q + 1 < len(imus) else np.iinfo(np.int64).max
+            while (aligner.newest_usec or 0) < t and j < len(order):
+                if out_arrival[order[j]] >= nxt:
+                    break
+                push_next()
+        s = aligner.at(t)
         if s is not None:
             paired[i] = s.motors
     return paired

@@ -107,48 +107,45 @@ def test_batch_pairing_is_the_aligners():
     assert np.isnan(got).any(axis=1).sum() > 5  # the dropped stretch is longer than 0.1 s
 
 
-@pytest.mark.parametrize("jitter", [False, True])
-def test_arrival_order_pairing_is_the_daemons(jitter: bool):
-    """pair_as_arrived gives what the daemon's aligner gives reading the recording in order: an
-    output stamped with an IMU sample's time but sent just after it goes with the next sample.
-    In time order the arrays decide; with jitter (and a duplicate) the aligner itself does."""
+def test_arrival_order_pairing_holds_a_sample_for_its_outputs_as_the_daemon_does():
+    """pair_as_arrived: an output sent just after the IMU sample stamped with its time is paired
+    with it (the daemon holds the sample until then); one sent only after the next IMU sample
+    is not; the array path and the aligner's sample-by-sample path agree, with jitter too."""
     import numpy as np
 
-    from fdid.motor_outputs import pair_as_arrived
+    from fdid.motor_outputs import _pair_as_the_daemon, pair_as_arrived
 
     rng = np.random.default_rng(2)
     imu_t = np.arange(1_000_000, 3_000_000, 5_000)
     out_t = imu_t[5:-5].copy()  # the same stamps as the IMU samples, as the simulator sends
-    if jitter:
-        swap = rng.choice(len(out_t) - 1, 20, replace=False)
-        out_t[swap], out_t[swap + 1] = out_t[swap + 1], out_t[swap].copy()
-        out_t = np.concatenate([out_t, [out_t[30]]])
     out_v = rng.random((len(out_t), 4))
-    # the file: each IMU sample, then the output stamped with it (sent after it)
-    imu_at = np.arange(len(imu_t)) * 10
+    imu_at = np.arange(len(imu_t)) * 10  # the file: each IMU sample, then its output
     out_at = np.searchsorted(imu_t, out_t) * 10 + 5
-    out_at[-1] = out_at[-2] + 1 if jitter else out_at[-1]
-    if jitter:
-        out_at = np.sort(out_at)
     got = pair_as_arrived(imu_t, imu_at, out_t, out_at, out_v, stale_s=0.1)
-    aligner = OutputAligner(stale_s=0.1)
-    events = sorted(
-        [(int(a), 1, k) for k, a in enumerate(imu_at)]
-        + [(int(a), 0, k) for k, a in enumerate(out_at)]
-    )
-    expect = np.full((len(imu_t), 4), np.nan)
-    for _, is_imu, k in events:
-        if is_imu:
-            s = aligner.at(int(imu_t[k]))
-            if s is not None:
-                expect[k] = s.motors
-        else:
-            aligner.push(OutputSample(int(out_t[k]), tuple(out_v[k]), "SERVO_OUTPUT_RAW"))
-    np.testing.assert_array_equal(got, expect)
-    assert np.isnan(got[:6]).all()  # nothing sent before the 6th IMU sample's output
-    if not jitter:  # each sample has the output stamped with the one before it
-        np.testing.assert_array_equal(got[6:-4], out_v)
-        assert (got[-4:] == out_v[-1]).all()  # the last one, not yet stale
+    assert np.isnan(got[:6]).all()  # the 6th was run before the first output: none was live
+    np.testing.assert_array_equal(got[6:-5], out_v[1:])  # each with the output stamped with it
+    assert (got[-5:] == out_v[-1]).all()  # the last one, not yet stale
+
+    late_at = out_at.copy()
+    late_at[100] += 10  # sent after the next IMU sample: that one gets it, its own does not
+    late = pair_as_arrived(imu_t, imu_at, out_t, late_at, out_v, stale_s=0.1)
+    np.testing.assert_array_equal(late[105], out_v[99])
+    np.testing.assert_array_equal(late[106], out_v[101])
+
+    def slow(o_t: np.ndarray, o_at: np.ndarray, o_v: np.ndarray) -> np.ndarray:
+        empty = np.full((len(imu_t), 4), np.nan)
+        return _pair_as_the_daemon(imu_t, imu_at, o_t, o_at, o_v, 100_000, 64, empty)
+
+    np.testing.assert_array_equal(slow(out_t, out_at, out_v), got)
+    np.testing.assert_array_equal(slow(out_t, late_at, out_v), late)
+    jit_t = out_t.copy()  # two outputs swapped and one duplicated: the aligner's path
+    jit_t[[40, 41]] = jit_t[[41, 40]]
+    jit_t, jit_at = np.append(jit_t, jit_t[30]), np.append(out_at, out_at[30] + 1)
+    jit_v = np.vstack([out_v, out_v[:1]])
+    jit = pair_as_arrived(imu_t, imu_at, jit_t, jit_at, jit_v, stale_s=0.1)
+    np.testing.assert_array_equal(jit[:40], got[:40])
+    np.testing.assert_array_equal(jit[50:], got[50:])
+    np.testing.assert_array_equal(jit[46], out_v[40])  # both in by then, each in its place
 
 
 def test_a_uint32_series_is_unwrapped_across_the_wrap():

@@ -135,10 +135,10 @@ def test_replay_runs_the_outputs_windows_that_training_and_eval_build(
     tiny_models: Path, tmp_path: Path
 ):
     """Every whole window the outputs path ran in a replay is, to float precision, one that the
-    batch path (training, ``fdid eval``) builds from the same recording: each IMU sample with the
-    outputs that had *arrived* before it. The simulator sends each SERVO_OUTPUT_RAW just after
-    the IMU samples stamped with its time, so pairing by time alone would give the batch path
-    outputs one IMU period fresher than the daemon ever sees."""
+    batch path (training, ``fdid eval``) builds from the same recording. The simulator sends
+    each SERVO_OUTPUT_RAW just after the IMU samples stamped with its time: the daemon holds a
+    sample until its outputs are in (or the next sample comes), and the batch path pairs a tlog
+    the same way, in arrival order."""
     from fdid.daemon.cli_run import load_pipeline
     from fdid.dataset import load_logs
 

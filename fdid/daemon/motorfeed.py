@@ -121,6 +121,19 @@ class MotorFeed:
             return None
         return s.motors
 
+    def live(self, imu_usec: int) -> bool:
+        """The outputs are coming (the newest is fresh at ``imu_usec`` and their rate is enough):
+        an IMU sample is worth holding until the outputs stamped with its time are in."""
+        newest = self.aligner.newest_usec
+        if newest is None or self.rate_hz < self.min_rate_hz:
+            return False
+        return imu_usec - newest <= self.aligner.stale_us
+
+    def covers(self, imu_usec: int) -> bool:
+        """Outputs stamped at or after ``imu_usec`` are in: the sample's pairing is final."""
+        newest = self.aligner.newest_usec
+        return newest is not None and newest >= imu_usec
+
     def reset(self) -> None:
         """A vehicle reboot or a clock jump: earlier outputs are on another clock."""
         self.aligner.reset()

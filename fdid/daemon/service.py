@@ -75,6 +75,7 @@ REFUSAL_TEXT_S = 2.0  # a vehicle STATUSTEXT this soon after a refused rate requ
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_RAW_SENSORS = 1
 MAV_RESULT_ACCEPTED = 0
+HOLD_MAX_S = 0.01  # an IMU sample waits at most this long (wall) for the outputs stamped with it
 TICK_S = 0.05  # timers (heartbeat, rate checks, watchdog, status) run at most this often
 STATUS_REFRESH_S = 5.0  # STATUS= with only a new rate figure is sent at most this often
 ACK_TIMEOUT_S = 1.5
@@ -188,6 +189,10 @@ class Service:
         if getattr(pipeline, "wants_outputs", False) and cfg.motor_outputs_use:
             self.motor_feed = MotorFeed(cfg, pipeline.rate_hz)
         self.outputs_path: dict[str, Any] = {}  # the latest path change said (status, path)
+        # the latest IMU sample while the outputs stamped with its time may still come (they
+        # follow it on the link): paired and run once they are in (_release_held)
+        self._held: ImuSample | None = None
+        self._held_at = 0.0
         # an event after a gap waits for as much of the returned stream as the first window
         # after a gap reads (fdid.pipeline.PipelineConfig), at the rate the models need
         self.stream = StreamMonitor(
@@ -332,6 +337,8 @@ class Service:
         if why is not None:
             self.counts["outputs_rejected"] += 1
             self._first_bad_note("outputs_rejected", why)
+        elif self._held is not None and self.motor_feed.covers(self._held.time_usec):
+            self._release_held()
 
     def _on_path_changes(self) -> None:
         """Which models decide, said once per change: log, STATUSTEXT, a ``stream`` event."""
@@ -383,6 +390,7 @@ class Service:
         self.counts["imu"] += 1
         self.stream.sample(now)
         verdict = self.time_guard.push(sample.time_usec, now, sample)
+        self._release_held()  # a newer IMU sample: the held one's outputs are what they will be
         if verdict.what != tg.PASS:
             self._on_time_verdict(verdict)
         feed = self.motor_feed
@@ -390,12 +398,31 @@ class Service:
             self.last_time_usec = s.time_usec
             if feed is None:
                 events = self.pipeline.push(s)
+                if events:
+                    self._on_pipeline_events(events)
+            elif feed.live(s.time_usec) and not feed.covers(s.time_usec):
+                self._release_held()
+                self._held, self._held_at = s, now
             else:
-                events = self.pipeline.push(s, feed.at(s.time_usec))
-                if self.pipeline.changes:
-                    self._on_path_changes()
-            if events:
-                self._on_pipeline_events(events)
+                self._release_held()
+                self._push_paired(s)
+
+    def _push_paired(self, s: ImuSample) -> None:
+        """One IMU sample into both model paths, with the outputs paired with it now."""
+        feed = self.motor_feed
+        events = self.pipeline.push(s, None if feed is None else feed.at(s.time_usec))
+        if self.pipeline.changes:
+            self._on_path_changes()
+        if events:
+            self._on_pipeline_events(events)
+
+    def _release_held(self) -> None:
+        """The IMU sample held for its outputs goes to the models (docs/daemon.md, "Pairing"):
+        once the outputs stamped at or after it are in, the next IMU sample comes, the pipeline
+        restarts, or ``HOLD_MAX_S`` has passed."""
+        s, self._held = self._held, None
+        if s is not None:
+            self._push_paired(s)
 
     def _on_time_verdict(self, v: tg.Verdict[ImuSample]) -> None:
         """A sample whose time did not continue the stream: counted; each kind said once (a
@@ -414,6 +441,7 @@ class Service:
                 jump_s,
                 len(v.samples),
             )
+            self._release_held()
             self.pipeline.reset()
             if self.motor_feed is not None:
                 self.motor_feed.reset()
@@ -535,6 +563,7 @@ class Service:
             self._flying = flying
             if flying:
                 log.info("vehicle armed and airborne: the pipeline starts afresh, alerts are on")
+                self._release_held()
                 self.pipeline.reset()
                 self._alert_open = False
             elif self.cfg.alert_only_airborne:
@@ -854,6 +883,8 @@ class Service:
     # --- timers ------------------------------------------------------------------------------
     def tick(self, now: float) -> None:
         """Heartbeat, source choice, rate checks, counters, state; cheap when nothing is due."""
+        if self._held is not None and now - self._held_at >= HOLD_MAX_S:
+            self._release_held()  # its outputs did not come, nor did another IMU sample
         if now < self._next_tick:
             return
         self._next_tick = now + TICK_S
@@ -1067,7 +1098,7 @@ class Service:
         # TICK_S, not up to the next tick: while data flows the timers run on its wake-ups
         # (late by a gap between datagrams at most), and a timer wake-up between two bursts of
         # IMU costs a context switch
-        timeout = TICK_S
+        timeout = HOLD_MAX_S if self._held is not None else TICK_S
         if fds:
             if self._poller is None:
                 self._poller = Poller()
