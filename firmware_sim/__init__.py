@@ -2,4 +2,4 @@
 own flight controller, IMU model, propeller-loss faults and MAVLink 2 output, for training,
 testing and demonstrating fdid."""
 
-__version__ = "0.3.0"
+__version__ = "0.3.1"

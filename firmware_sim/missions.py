@@ -69,6 +69,7 @@ class Mission:
         yaw = self.start_yaw
         pos, vel, yaws, rates, phases = [], [], [], [], []
         phase = PHASES.index("ground" if self.on_ground else "mission")
+        mission_phase = PHASES.index("mission")
 
         def push(yaw_rate: float) -> None:
             pos.append(tuple(p))
@@ -126,6 +127,8 @@ class Mission:
                     dv = [x / n * lim for x in dv]
                 vlim = MAX_VERTICAL_ACCEL_MSS * dt  # vertical demand stays gentle, as on AP/PX4
                 dv[2] = vlim if dv[2] > vlim else (-vlim if dv[2] < -vlim else dv[2])
+                if phase == mission_phase and v[2] + dv[2] > _floor_speed(p[2]):
+                    dv[2] = max(_floor_speed(p[2]) - v[2], -vlim)  # brake for the floor
                 v = [v[i] + dv[i] for i in range(3)]
                 p = [p[i] + v[i] * dt for i in range(3)]
                 if phase == PHASES.index("land") and p[2] > 0.3:
@@ -163,6 +166,14 @@ class Mission:
     def reference(self) -> np.ndarray:
         """The whole reference, shape (n, 3), NED metres at ``REF_HZ``."""
         return np.asarray(self._pos)
+
+
+def _floor_speed(z_ned: float) -> float:
+    """The fastest descent (m/s, NED down) from ``z_ned`` that can still stop at ``MIN_ALT_M``
+    braking at 0.8 of the reference's vertical acceleration: a leg that would take the vehicle
+    lower is levelled off there, as an autopilot's altitude fence brakes."""
+    height = -z_ned - MIN_ALT_M
+    return math.sqrt(2.0 * 0.8 * MAX_VERTICAL_ACCEL_MSS * height) if height > 0.0 else 0.0
 
 
 def _altitude_ok(z_ned: float) -> bool:

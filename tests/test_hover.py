@@ -115,3 +115,20 @@ def test_takeoff_land_touches_down_within_the_flight(sim, seed):
     assert stats.landed_s is not None and stats.landed_s < 40.0 - 1.0
     assert stats.end_s == pytest.approx(stats.landed_s + 1.0, abs=0.01)  # it stops 1 s after
     assert max(-s.pos_ned_m[2] for _, s, *_ in run.samples) > 4.0  # it really flew
+
+
+@pytest.mark.parametrize("mission", ["velocity", "aggressive"])
+def test_velocity_missions_level_off_at_the_floor(mission):
+    """A velocity leg aimed below ``MIN_ALT_M`` is braked and levelled off there (before, about
+    one velocity mission in 100 had its reference under the ground, and family members of low
+    thrust-to-weight touched down in normal flight)."""
+    import numpy as np
+
+    from firmware_sim.missions import MIN_ALT_M, make_mission
+
+    lowest = []
+    for seed in range(150):
+        m = make_mission(mission, np.random.default_rng(seed), 120.0)
+        lowest.append(float((-m.reference[:, 2]).min()))
+    assert min(lowest) >= MIN_ALT_M - 0.01
+    assert sum(h < MIN_ALT_M + 0.5 for h in lowest) >= 3  # the floor was reached, not avoided
