@@ -93,7 +93,9 @@ evaluate: setup
 
 # Issue 17's travelling-bundle experiment (docs/calibrate.md): a family of 40 quads drawn for the
 # seed (firmware-sim --vehicles family:40), trained with the default recipe (IMU only) into
-# data/models-family, measured on 10 other family draws and on the presets; not shipped
+# data/models-family and with the commands less the hover learnt in flight (the motor-outputs
+# path, docs/recipes/outputs-hover.yaml) into data/models-family/outputs, measured on 10 other
+# family draws and on the presets (docs/learning_experiments.md §18, §30); not shipped
 FAMILY := $(CAMPAIGNS)/fam
 models-family: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 6000 --duration 30 --vehicles family:40 \
@@ -104,6 +106,11 @@ models-family: setup
 		--out data/checkpoints/family
 	$(BIN)/fdid export --checkpoint data/checkpoints/family --out data/models-family
 	$(BIN)/fdid gate --models data/models-family --data $(FAMILY)-train --data $(FAMILY)-val-normal
+	$(BIN)/fdid train --config docs/recipes/outputs-hover.yaml --data $(FAMILY)-train \
+		--val-data $(FAMILY)-val-normal --out data/checkpoints/family-hover
+	$(BIN)/fdid export --checkpoint data/checkpoints/family-hover --out data/models-family/outputs
+	$(BIN)/fdid gate --models data/models-family/outputs --data $(FAMILY)-train \
+		--data $(FAMILY)-val-normal
 
 evaluate-family: setup
 	$(BIN)/firmware-sim campaign --flights 60 --seed 7000 --duration 30 --vehicles family:10 \
