@@ -1,0 +1,21 @@
+# The hover recipe on the family of quads (docs/recipes/outputs-hover.yaml,
+# docs/learning_experiments.md §30) with hard normal flight of 300 more family members as the
+# classifier's negatives, 3000 hard ones (as docs/recipes/outputs-negatives.yaml for the F450):
+#   firmware-sim campaign --flights 300 --seed 6002 --duration 120 --kinds none \
+#     --missions aggressive,velocity --vehicles family --out data/campaigns/fam-train-normal
+#   fdid train --config docs/recipes/family-hover-negatives.yaml --data data/campaigns/fam-train \
+#     --val-data data/campaigns/fam-val-normal --negatives-data data/campaigns/fam-train-normal \
+#     --out data/checkpoints/fam-hover-neg
+data:
+  channels: [accel, gyro, hover]
+  early_s: 0.15
+  early_repeats: 2
+decision:
+  fault_debounce_n: 1
+  fault_debounce_m: 1
+  slow_debounce_n: 3
+  slow_debounce_m: 4
+  trim_trigger: true
+  trim_tau_s: 8.0
+hard_negatives:
+  count: 3000
