@@ -1,6 +1,8 @@
 # The hover recipe on the family of quads (docs/recipes/outputs-hover.yaml,
 # docs/learning_experiments.md §30) with hard normal flight of 300 more family members as the
-# classifier's negatives, 3000 hard ones (as docs/recipes/outputs-negatives.yaml for the F450):
+# classifier's negatives, 3000 hard ones (as docs/recipes/outputs-negatives.yaml for the F450).
+# §30 recorded the negatives with firmware_sim 0.3.0 and left out its 5 flights that touched the
+# ground; 0.3.1's missions brake at the altitude floor, so a new recording needs no such step:
 #   firmware-sim campaign --flights 300 --seed 6002 --duration 120 --kinds none \
 #     --missions aggressive,velocity --vehicles family --out data/campaigns/fam-train-normal
 #   fdid train --config docs/recipes/family-hover-negatives.yaml --data data/campaigns/fam-train \
