@@ -127,8 +127,10 @@ class Mission:
                     dv = [x / n * lim for x in dv]
                 vlim = MAX_VERTICAL_ACCEL_MSS * dt  # vertical demand stays gentle, as on AP/PX4
                 dv[2] = vlim if dv[2] > vlim else (-vlim if dv[2] < -vlim else dv[2])
-                if phase == mission_phase and v[2] + dv[2] > _floor_speed(p[2]):
-                    dv[2] = max(_floor_speed(p[2]) - v[2], -vlim)  # brake for the floor
+                if phase == mission_phase:  # brake for the floor
+                    floor = _floor_speed(p[2])
+                    if v[2] + dv[2] > floor:
+                        dv[2] = max(floor - v[2], -vlim)
                 v = [v[i] + dv[i] for i in range(3)]
                 p = [p[i] + v[i] * dt for i in range(3)]
                 if phase == PHASES.index("land") and p[2] > 0.3:

@@ -400,11 +400,11 @@ class Service:
                 events = self.pipeline.push(s)
                 if events:
                     self._on_pipeline_events(events)
-            elif feed.live(s.time_usec) and not feed.covers(s.time_usec):
-                self._release_held()
+                continue
+            self._release_held()  # an earlier sample of the same verdict
+            if feed.live(s.time_usec) and not feed.covers(s.time_usec):
                 self._held, self._held_at = s, now
             else:
-                self._release_held()
                 self._push_paired(s)
 
     def _push_paired(self, s: ImuSample) -> None:
