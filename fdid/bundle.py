@@ -22,6 +22,7 @@ from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.hover import HoverConfig
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
+from fdid.trim import STATISTICS as TRIM_STATISTICS
 from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices, command_columns, reads_hover
 
@@ -79,7 +80,10 @@ class Bundle:
         (fdid.trim); zeros for a bundle without the trim trigger."""
         if self.trim_threshold is None:
             return np.zeros(len(raw_windows))
-        return trim_series(self.new_commands(raw_windows), self.decision.trim_tau_s, self.rate_hz)
+        d = self.decision
+        return trim_series(
+            self.new_commands(raw_windows), d.trim_tau_s, self.rate_hz, d.trim_statistic
+        )
 
     def drops(self, raw_windows: np.ndarray) -> np.ndarray:
         """(B, window, C) raw (not normalised) windows → (B,) thrust drops (fdid.thrust);
@@ -237,6 +241,11 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
             raise BundleError(
                 f"{mpath}: the trim trigger needs the four motor outputs as channels"
             ) from None
+        if decision.trim_statistic not in TRIM_STATISTICS:
+            raise BundleError(
+                f"{mpath}: unknown trim statistic {decision.trim_statistic!r} (this fdid "
+                f"reads {', '.join(TRIM_STATISTICS)}): a bundle from a newer fdid?"
+            )
     if reads_hover(channels):
         made = ((m["input"].get("outputs") or {}).get("hover")) or {}
         ours = HoverConfig().as_dict()

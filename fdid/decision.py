@@ -91,6 +91,10 @@ class DecisionConfig:
     # nothing (a mild partial loss, whose windows look normal to the classifier)
     trim_trigger: bool = False
     trim_tau_s: float = 5.0
+    # what of the filtered deviations is read (fdid.trim): "motor", the highest motor's; or
+    # "roll_pitch", the smaller of their roll and pitch moments (a yaw held for seconds, which
+    # raises one spinning direction's pair, reads zero)
+    trim_statistic: str = "motor"
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
@@ -142,7 +146,11 @@ class Decider:
         if self.trim_threshold is not None and not cfg.trim_tau_s > 0:
             raise ValueError("a trim trigger needs trim_tau_s > 0")
         # the trim filter runs over the whole decision, across clears (a loss does not heal)
-        self.trim = TrimFilter(cfg.trim_tau_s, rate_hz) if self.trim_threshold is not None else None
+        self.trim = (
+            TrimFilter(cfg.trim_tau_s, rate_hz, cfg.trim_statistic)
+            if self.trim_threshold is not None
+            else None
+        )
         if not isinstance(cfg.detector_every, int) or cfg.detector_every < 1:
             raise ValueError("detector_every must be a whole number ≥ 1")
         if not cfg.partial_span_s >= 0:

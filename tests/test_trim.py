@@ -63,6 +63,55 @@ def test_a_motor_held_high_is_found_and_named_and_a_manoeuvre_is_not():
     assert peak < 0.05 < trims[-1]
 
 
+# one motor weak: its command up, the others a third of that down; each motor's spinning pair
+# (SPEC: M1, M2 counter-clockwise; M3, M4 clockwise) and the side it sits on
+ONE_UP = {k: np.where(np.arange(4) == k - 1, 0.09, -0.03) for k in (1, 2, 3, 4)}
+PARTNER = {1: 2, 2: 1, 3: 4, 4: 3}  # the diagonal motor spinning the same way
+
+
+@pytest.mark.parametrize("motor", [1, 2, 3, 4])
+def test_roll_pitch_names_a_weak_motor_saturated_or_not_and_reads_a_held_yaw_as_zero(motor):
+    def run(offset: np.ndarray, statistic: str) -> TrimFilter:
+        rows = _hover(4000, seed=motor)
+        rows[1000:] += offset
+        f = TrimFilter(5.0, RATE, statistic)
+        for w in _by_window(rows):
+            f.update(w)
+        return f
+
+    one = run(ONE_UP[motor], "roll_pitch")
+    assert one.motor == motor and one.confidence > 0.9
+    assert one.update(np.full((1, 4), 0.45)) > 0.05  # half of 0.12 against the others
+    # saturated: the weak motor at its top, its diagonal partner lowered to keep roll and pitch
+    sat = np.zeros(4)
+    sat[motor - 1], sat[PARTNER[motor] - 1] = 0.08, -0.08
+    f = run(sat, "roll_pitch")
+    assert f.motor == motor and f.update(np.full((1, 4), 0.45)) > 0.06
+    # a yaw held for seconds: one spinning direction's pair up, the other down
+    yaw = np.array([0.06, 0.06, -0.06, -0.06]) * (1 if motor % 2 else -1)
+    assert run(yaw, "motor").update(np.full((1, 4), 0.45)) > 0.05  # the old statistic: a trim
+    assert run(yaw, "roll_pitch").update(np.full((1, 4), 0.45)) < 0.005
+    # the centre of mass off to one side: one moment alone
+    assert (
+        run(np.array([-0.05, 0.05, 0.05, -0.05]), "roll_pitch").update(np.full((1, 4), 0.45))
+        < 0.005
+    )
+
+
+def test_roll_pitch_window_by_window_is_the_batch_series():
+    rows = _hover(3000, seed=7)
+    rows[1500:] += ONE_UP[2]
+    rows[700:720] = np.nan
+    windows = _by_window(rows)
+    f = TrimFilter(5.0, RATE, "roll_pitch")
+    streaming = np.array([f.update(w) for w in windows])
+    assert np.allclose(streaming, trim_series(windows, 5.0, RATE, "roll_pitch"), atol=1e-12)
+    with pytest.raises(ValueError, match="unknown trim statistic"):
+        TrimFilter(5.0, RATE, "yaw")
+    with pytest.raises(ValueError, match="unknown trim statistic"):
+        trim_series(windows, 5.0, RATE, "yaw")
+
+
 def _decider(trim_threshold: float) -> Decider:
     cfg = DecisionConfig(trim_trigger=True, trim_tau_s=5.0)
     return Decider(10.0, DEFAULT_CLASSES, cfg, 9.0, 6.0, trim_threshold=trim_threshold)

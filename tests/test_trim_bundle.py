@@ -64,6 +64,15 @@ def test_thresholds_only_adds_the_trim_trigger_from_normal_flight(
 
     with pytest.raises(BundleError, match="trim_threshold"):
         load_bundle(broken)
+    # a statistic this fdid does not know is refused, naming it
+    m = json.loads((trim_bundle / MANIFEST).read_text())
+    m["decision"]["trim_statistic"] = "yaw"
+    (broken / MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="unknown trim statistic 'yaw'"):
+        load_bundle(broken)
+    m["decision"]["trim_statistic"] = "roll_pitch"
+    (broken / MANIFEST).write_text(json.dumps(m))
+    assert load_bundle(broken).decision.trim_statistic == "roll_pitch"
 
 
 def _with_trim_threshold(bundle: Path, dest: Path, value: float) -> Path:

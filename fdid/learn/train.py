@@ -285,7 +285,12 @@ def thresholds_from_scorers(
         tcols = command_columns(channel_indices(cfg.data.channels))
         more, more_hours = threshold_windows(list(trim_flights or []), cfg.data, cfg.data.stride)
         trims = [
-            trim_series(new_rows(x, cfg.data.stride, tcols), d.trim_tau_s, cfg.data.rate_hz)
+            trim_series(
+                new_rows(x, cfg.data.stride, tcols),
+                d.trim_tau_s,
+                cfg.data.rate_hz,
+                d.trim_statistic,
+            )
             for x in flights + [x for x in more if len(x)]
         ]
         trim_hours = hours + more_hours
