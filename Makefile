@@ -4,7 +4,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp
 
 .PHONY: setup bytecode test test-fast lint format demo demo-ardupilot bench chaos models evaluate \
-	models-family evaluate-family clean
+	models-family models-family-imu evaluate-family clean
 
 setup: $(STAMP)
 
@@ -91,34 +91,60 @@ evaluate: setup
 	$(BIN)/fdid eval --data $(CAMPAIGNS)/test --data $(CAMPAIGNS)/test-normal --models models \
 		--report data/reports/default --baselines svm,minirocket --train-data $(CAMPAIGNS)/train
 
-# Issue 17's travelling-bundle experiment (docs/calibrate.md): a family of 40 quads drawn for the
-# seed (firmware-sim --vehicles family:40), trained with the default recipe (IMU only) into
-# data/models-family and with the commands less the hover learnt in flight (the motor-outputs
-# path, docs/recipes/outputs-hover.yaml) into data/models-family/outputs, measured on 10 other
-# family draws and on the presets (docs/learning_experiments.md §18, §30); not shipped
+# models-family/ (issue "Any vehicle", models-family/README.md): the bundle for vehicles other
+# than the F450. Its outputs path is trained on a family of 40 quads drawn for the seed
+# (firmware-sim --vehicles family:40) with the commands less the hover learnt in flight and the
+# hard normal flight of 300 more members as the classifier's negatives
+# (docs/recipes/family-hover-negatives.yaml); its IMU-only path is the F450's (models/).
+# Measured on 10 other family draws and the presets (docs/learning_experiments.md §30-31).
+# About 50 min on 2 cores; writes data/models-family (copy it over models-family/ to ship it).
 FAMILY := $(CAMPAIGNS)/fam
 models-family: setup
 	$(BIN)/firmware-sim campaign --flights 680 --seed 6000 --duration 30 --vehicles family:40 \
 		--out $(FAMILY)-train
 	$(BIN)/firmware-sim campaign --flights 150 --seed 6001 --duration 120 --kinds none \
 		--vehicles family:40 --out $(FAMILY)-val-normal
-	$(BIN)/fdid train --data $(FAMILY)-train --val-data $(FAMILY)-val-normal \
-		--out data/checkpoints/family
-	$(BIN)/fdid export --checkpoint data/checkpoints/family --out data/models-family
-	$(BIN)/fdid gate --models data/models-family --data $(FAMILY)-train --data $(FAMILY)-val-normal
-	$(BIN)/fdid train --config docs/recipes/outputs-hover.yaml --data $(FAMILY)-train \
-		--val-data $(FAMILY)-val-normal --out data/checkpoints/family-hover
-	$(BIN)/fdid export --checkpoint data/checkpoints/family-hover --out data/models-family/outputs
+	$(BIN)/firmware-sim campaign --flights 300 --seed 6002 --duration 120 --kinds none \
+		--missions aggressive,velocity --vehicles family --out $(FAMILY)-train-normal
+	$(BIN)/fdid train --config docs/recipes/family-hover-negatives.yaml --data $(FAMILY)-train \
+		--val-data $(FAMILY)-val-normal --negatives-data $(FAMILY)-train-normal \
+		--out data/checkpoints/family-hover-neg
+	mkdir -p data/models-family
+	cp models/manifest.json models/*.onnx data/models-family/
+	$(BIN)/fdid export --checkpoint data/checkpoints/family-hover-neg \
+		--out data/models-family/outputs
 	$(BIN)/fdid gate --models data/models-family/outputs --data $(FAMILY)-train \
 		--data $(FAMILY)-val-normal
 
+# Section 18's experiment: the default recipe (IMU only) trained on the same family
+models-family-imu: setup
+	$(BIN)/fdid train --data $(FAMILY)-train --val-data $(FAMILY)-val-normal \
+		--out data/checkpoints/family
+	$(BIN)/fdid export --checkpoint data/checkpoints/family --out data/models-family-imu
+	$(BIN)/fdid gate --models data/models-family-imu --data $(FAMILY)-train \
+		--data $(FAMILY)-val-normal
+
+# models-family/ on vehicles no training flight came from: 10 more family draws and the three
+# presets (faults; normal flight; each preset's 19 min of calibration flights for fdid calibrate)
+PRESETS := data/presets
+FAMILY_MODELS ?= models-family
 evaluate-family: setup
 	$(BIN)/firmware-sim campaign --flights 60 --seed 7000 --duration 30 --vehicles family:10 \
 		--out $(FAMILY)-test
 	$(BIN)/firmware-sim campaign --flights 30 --seed 7001 --duration 120 --kinds none \
 		--vehicles family:10 --out $(FAMILY)-test-normal
-	$(BIN)/fdid eval --data $(FAMILY)-test --data $(FAMILY)-test-normal --models data/models-family \
+	$(BIN)/fdid eval --data $(FAMILY)-test --data $(FAMILY)-test-normal --models $(FAMILY_MODELS) \
 		--report data/reports/family
+	for v in camera14 racer250 heavy18; do \
+		$(BIN)/firmware-sim campaign --flights 60 --seed 5300 --duration 30 --vehicles $$v \
+			--out $(PRESETS)/$$v-test && \
+		$(BIN)/firmware-sim campaign --flights 30 --seed 5200 --duration 120 --kinds none \
+			--vehicles $$v --out $(PRESETS)/$$v-normal && \
+		$(BIN)/firmware-sim campaign --flights 10 --seed 5100 --duration 120 --kinds none \
+			--vehicles $$v --out $(PRESETS)/$$v-cal && \
+		$(BIN)/fdid eval --data $(PRESETS)/$$v-test --data $(PRESETS)/$$v-normal \
+			--models $(FAMILY_MODELS) --report data/reports/family-$$v || exit 1; \
+	done
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache

@@ -8,6 +8,9 @@
 #   fdid train --config docs/recipes/family-hover-negatives.yaml --data data/campaigns/fam-train \
 #     --val-data data/campaigns/fam-val-normal --negatives-data data/campaigns/fam-train-normal \
 #     --out data/checkpoints/fam-hover-neg
+# models-family/outputs was trained so (without trim_statistic) and its thresholds chosen again
+# with this recipe (fdid train ... --thresholds-only BUNDLE, §31): the networks do not see the
+# trim, so training with this recipe gives the same networks.
 data:
   channels: [accel, gyro, hover]
   early_s: 0.15
@@ -19,5 +22,8 @@ decision:
   slow_debounce_m: 4
   trim_trigger: true
   trim_tau_s: 8.0
+  # the trim's roll and pitch moments, not its highest motor: a heavy quad's held yaw is not a
+  # weak motor (docs/learning_experiments.md §31)
+  trim_statistic: roll_pitch
 hard_negatives:
   count: 3000
