@@ -65,10 +65,11 @@ class DecisionConfig:
     # loss is revised only to a full loss of the same motors and more, or to a partial loss of
     # one of them (ArduCopter SITL: a tumbling vehicle's windows revised M1+2 to M3+4 at +480 ms)
     revise_keeps_motors: bool = False
-    # a full loss already named is revised to a partial loss of one of its motors (False: never,
-    # the motor stays named and so does the loss: the family-trained classifier's windows of a
-    # small quad spinning after a lost propeller read as a partial loss of that motor for a few
-    # windows at +250 ms, docs/learning_experiments.md §32)
+    # a full loss of one motor already named is revised to a partial loss of that motor (False:
+    # never, the motor stays named and so does the loss: the family-trained classifier's windows
+    # of a small quad spinning after a lost propeller read as a partial loss of that motor for a
+    # few windows at +250 ms, docs/learning_experiments.md §32); a loss of several motors may
+    # still be revised to a partial loss of one of them
     revise_loss_to_partial: bool = True
     # a partial loss's motor: from the classifier's first windows of the evidence run that led to
     # the trigger, this long (its later windows drift to other motors); 0: as any other class
@@ -319,13 +320,13 @@ class Decider:
     def _drops_named_motor(self, cls: FaultClass) -> bool:
         """``cls`` would revise a full loss already named to one without all of its motors, or
         to a partial loss of another motor, and the decision keeps them
-        (``revise_keeps_motors``); or to a partial loss of one of its motors, and the decision
-        keeps the loss (``revise_loss_to_partial`` off)."""
+        (``revise_keeps_motors``); or a full loss of one motor to a partial loss of it, and the
+        decision keeps the loss (``revise_loss_to_partial`` off)."""
         named = self._named
         if named is None or named.kind != "prop_loss":
             return False
         if not self.cfg.revise_loss_to_partial and cls.kind == "partial":
-            return set(cls.motors) <= set(named.motors)
+            return set(cls.motors) == set(named.motors)
         if not self.cfg.revise_keeps_motors:
             return False
         if cls.kind == "partial":

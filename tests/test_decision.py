@@ -356,32 +356,35 @@ def test_a_revision_keeps_the_motors_already_named_lost_when_asked(later, keep, 
 
 
 @pytest.mark.parametrize(
-    ("later", "to_partial", "revised"),
+    ("first", "later", "to_partial", "revised"),
     [
-        ("P1", True, (1,)),  # today's default: revised to the partial loss
-        ("P1", False, None),  # kept: the full loss of M1 stays named
-        ("P3", False, (3,)),  # a partial loss of another motor: revised as before
-        ("M1+2+3", False, (1, 2, 3)),  # more motors lost: revised
+        ("M1", "P1", True, (1,)),  # today's default: revised to the partial loss
+        ("M1", "P1", False, None),  # kept: the full loss of M1 stays named
+        ("M1", "P3", False, (3,)),  # a partial loss of another motor: revised as before
+        ("M1", "M1+2+3", False, (1, 2, 3)),  # more motors lost: revised
+        ("M1+2", "P1", False, (1,)),  # a loss of several: may become a partial loss of one
     ],
 )
 def test_a_full_loss_is_not_revised_to_a_partial_loss_of_its_motor_when_asked(
-    later, to_partial, revised
+    first, later, to_partial, revised
 ):
-    _check_revision(later, {"revise_loss_to_partial": to_partial}, revised)
+    _check_revision(later, {"revise_loss_to_partial": to_partial}, revised, first)
 
 
-def _check_revision(later: str, settings: dict, revised: tuple[int, ...] | None) -> None:
-    """M1+2 named first, then the classifier says ``later``: revised to ``revised`` (None:
+def _check_revision(
+    later: str, settings: dict, revised: tuple[int, ...] | None, first: str = "M1+2"
+) -> None:
+    """``first`` named, then the classifier says ``later``: revised to ``revised`` (None:
     kept). ``revise_keeps_motors``: a propeller does not come back, so a full loss already
     named is revised only to a full loss of the same motors and more, or to a partial loss of
     one; ``revise_loss_to_partial`` off: never to a partial loss of one of them."""
     k = 30
     trig = k + 1
-    clf = Classifier(lambda i: _probs("M1+2", 0.95) if i <= trig + 1 else _probs(later, 0.99))
+    clf = Classifier(lambda i: _probs(first, 0.95) if i <= trig + 1 else _probs(later, 0.99))
     cfg = DecisionConfig(**{**CFG.__dict__, **settings})
     _, events = _run(_scores(150, range(k, 150)), clf, cfg)
     faults = [e for _, e in events if e.event == "fault"]
-    assert faults[0].motors == (1, 2)
+    assert faults[0].motors == parse_class(first).motors
     if revised is None:
         assert len(faults) == 1
     else:

@@ -29,6 +29,8 @@ def test_the_family_folder_loads_and_says_what_it_reads():
     # chosen again on the family's validation flights
     assert outputs.decision.trim_statistic == "roll_pitch"
     assert outputs.trim_threshold is not None
+    # a full loss of one motor named is not revised to a partial loss of it (§32)
+    assert outputs.decision.revise_loss_to_partial is False
     assert m["training"]["thresholds_only"]["before"]["trim_threshold"] > outputs.trim_threshold
     # the IMU-only path is the F450's (no IMU-only bundle travels yet): the same files
     shipped = json.loads((ROOT / "models" / MANIFEST).read_text())["files"]

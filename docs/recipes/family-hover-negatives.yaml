@@ -25,5 +25,8 @@ decision:
   # the trim's roll and pitch moments, not its highest motor: a heavy quad's held yaw is not a
   # weak motor (docs/learning_experiments.md §31)
   trim_statistic: roll_pitch
+  # a full loss of one motor named stays named, never revised to a partial loss of that motor
+  # (a small quad's windows after the loss read so for a few windows at +250 ms, §32)
+  revise_loss_to_partial: false
 hard_negatives:
   count: 3000
