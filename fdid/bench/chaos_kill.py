@@ -48,6 +48,19 @@ def _writer(path: Path, writer: int, torn: bool) -> None:
         n += 1
 
 
+def _wait_for_growth(path: Path, size: int, timeout_s: float = 2.0) -> None:
+    """Until the file is longer than ``size`` bytes (the writer has begun: on a loaded machine
+    a child may not run at all within the kill's random delay), or ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if path.stat().st_size > size:
+                return
+        except FileNotFoundError:
+            pass
+        time.sleep(0.0005)
+
+
 def run(path: Path, kills: int, seed: int = 7, torn_p: float = 0.1, max_delay_s: float = 0.01):
     """Kill ``kills`` writers at random moments; returns what the file showed."""
     from fdid import events  # noqa: F401
@@ -70,6 +83,7 @@ def run(path: Path, kills: int, seed: int = 7, torn_p: float = 0.1, max_delay_s:
                 _writer(path, k, torn)
             finally:
                 os._exit(1)
+        _wait_for_growth(path, size)  # a writer killed before its first line tests nothing
         time.sleep(rnd.uniform(0.0, max_delay_s) + (0.05 if torn else 0.0))
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
