@@ -46,6 +46,7 @@ _SIDE_MOTOR = {(False, True): 1, (True, False): 2, (True, True): 3, (False, Fals
 
 
 def _roll_pitch(s: list[float] | np.ndarray) -> tuple[float, float]:
+    """The four filtered deviations' (or (4, N) rows of them) roll and pitch moments."""
     return (-s[0] + s[1] + s[2] - s[3]) * 0.5, (s[0] - s[1] + s[2] - s[3]) * 0.5
 
 
