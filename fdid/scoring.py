@@ -164,6 +164,7 @@ def choose_trigger_thresholds(
     drops: list[np.ndarray] | None = None,
     trims: list[np.ndarray] | None = None,
     trim_hours: float | None = None,
+    stricter: frozenset[str] = frozenset(),
 ) -> dict[str, object]:
     """Each trigger's threshold from normal flight, debounced as the Decider debounces, for an
     equal share of ``decision.target_false_alarms_per_hour``: ``detector_scores`` (one array per
@@ -174,7 +175,8 @@ def choose_trigger_thresholds(
     None: no thrust trigger) counts only where the evidence is above ``thrust_evidence``;
     ``trims`` (the command trim after every window, per run, :mod:`fdid.trim`; None: no trim
     trigger) over ``trim_hours`` of normal flight (default ``hours``: the trim needs no network,
-    so its threshold may be placed on more flight than the others').
+    so its threshold may be placed on more flight than the others'); ``stricter``: the keys
+    chosen with the "stricter" rule whatever ``rule`` says (``fdid calibrate --rule held-out``).
     Returns the manifest's entries: each threshold and, under ``<name>_choice``, how it was
     reached (:class:`ThresholdChoice` as a dict)."""
     d = decision
@@ -187,7 +189,7 @@ def choose_trigger_thresholds(
     floors = floors or {}
 
     def choose(key: str, series: list[np.ndarray], h: float = hours) -> None:
-        c = select_threshold(series, h, budget, rule=rule)
+        c = select_threshold(series, h, budget, rule="stricter" if key in stricter else rule)
         floor = floors.get(key)
         if floor is not None and floor > c.threshold:
             n = int(sum(len(alarm_onsets(s, floor)) for s in series))

@@ -468,3 +468,48 @@ def test_below_base_is_said_in_the_manifest_and_the_report(vehicle_flights, tmp_
     base = json.loads((MODELS / "outputs" / "manifest.json").read_text())["classifier"]
     assert base["trim_threshold"] is not None
     assert mo["trim_threshold"] >= base["trim_threshold"]
+
+
+def test_held_out_rule_takes_the_stricter_rule_only_where_a_held_out_flight_went_over():
+    """``--rule held-out``: thresholds a held-out flight went over (the empirical rule, fitted
+    on the other flights, placed them too low for it) take the stricter rule, the others stay
+    empirical."""
+    from fdid.calibration import fit as cf
+
+    def held(name: str, **peaks: float) -> cf.HeldOut:
+        return cf.HeldOut(name, 0.03, 0, peaks, 0.0, False)
+
+    over = [held("a", detector=1.07, fast=0.4), held("b", detector=0.9, fast=0.8, trim=1.2)]
+    assert cf.reached(over) == {"threshold", "trim_threshold"}
+    assert cf.reached([held("c", detector=1.0, slow=0.99)]) == frozenset()
+    b = _fake_bundle()
+    flights = [_noisy_flight(f"n{k}", k) for k in range(5)]
+    runs = cf.score_runs(b, b.normaliser, [cf.flight_runs(b, f) for f in flights])
+    empirical = cf.fit_parts(b, b.normaliser, runs, 0.05, "empirical", below_base=True)
+    stricter = cf.fit_parts(b, b.normaliser, runs, 0.05, "stricter", below_base=True)
+    mixed = cf.fit_parts(
+        b, b.normaliser, runs, 0.05, "empirical", below_base=True, stricter={"threshold"}
+    )
+    t = mixed.thresholds
+    assert t["threshold"] == stricter.thresholds["threshold"]
+    assert t["threshold"] > empirical.thresholds["threshold"]  # the tail is above the peaks
+    assert t["fault_threshold"] == empirical.thresholds["fault_threshold"]
+    assert t["slow_threshold"] == empirical.thresholds["slow_threshold"]
+
+
+def test_held_out_rule_is_said_in_the_manifest(vehicle_flights, tmp_path):
+    from fdid.bundle import load_bundle
+    from fdid.calibration.fit import PEAK_KEYS
+    from fdid.cli import main
+
+    out = tmp_path / "bundle"
+    rc = main(["calibrate", "--models", str(MODELS), "--logs", str(vehicle_flights),
+               "--out", str(out), "--normalisation", "base", "--rule", "held-out"])  # fmt: skip
+    assert rc == 0
+    for sub in ("", "outputs"):
+        m = json.loads((out / sub / "manifest.json").read_text())
+        cal = m["calibration"]
+        assert m["decision"]["threshold_rule"] == cal["threshold_rule"] == "empirical"
+        assert set(cal["stricter_thresholds"]) <= set(PEAK_KEYS.values())
+        load_bundle(out / sub)  # the daemon loads it
+    assert json.loads((out / "report.json").read_text())["threshold_rule"] == "held-out"

@@ -24,7 +24,7 @@ from typing import Any
 from fdid.errors import ConfigError, DataError
 
 log = logging.getLogger(__name__)
-RULES = ("stricter", "empirical")
+RULES = ("stricter", "empirical", "held-out")
 MIN_FOLDS = 5  # fewer flights than this are held out in parts
 PIECE_S = 15.0
 
@@ -66,7 +66,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="threshold rule (default: the base bundle's, empirical): 'empirical' takes the "
         "highest peaks of normal flight; 'stricter' also extrapolates their exponential tail, "
         "which is far less sensitive (on a simulated 14-inch quad it slowed detection from 57 "
-        "to 400 ms)",
+        "to 400 ms); 'held-out': empirical, then 'stricter' for each trigger whose threshold "
+        "a held-out flight went over (the held-out estimate said it is too low), held out again",
     )
     p.add_argument(
         "--below-base",
@@ -178,6 +179,7 @@ def _calibrate(
     from fdid.calibration.write import base_entry, write_bundle
 
     left: dict[str, str] = {}
+    base_rule = "empirical" if rule == "held-out" else rule
     given = len(flights)
     flights, cut = _pieces(flights)
     if cut > 1:
@@ -201,7 +203,7 @@ def _calibrate(
                 f"{label} bundle: {len(runs)} usable flight(s); at least 2 are needed, to hold "
                 "one out at a time"
             )
-        cands = cf.candidates(bundle, runs, target, rule, _progress(label), below_base, which)
+        cands = cf.candidates(bundle, runs, target, base_rule, _progress(label), below_base, which)
         chosen = cf.best(cands)
         norm, runs, held = chosen.norm, chosen.runs, chosen.held
         log.info(
@@ -229,7 +231,16 @@ def _calibrate(
             break
         left.update(bad)
         flights = [r.flight for r in runs if r.name not in bad]
-    fit = cf.fit_parts(bundle, norm, runs, target, rule, below_base)
+    stricter: frozenset[str] = frozenset()
+    if rule == "held-out":  # the empirical rule, then the stricter one where held out was over
+        stricter = cf.reached(held)
+        if stricter:
+            log.info("%s bundle: held out over %s: the stricter rule there", label,
+                     ", ".join(sorted(stricter)))  # fmt: skip
+            held = cf.leave_one_out(
+                bundle, runs, norm, target, "empirical", _progress(label), below_base, stricter
+            )
+    fit = cf.fit_parts(bundle, norm, runs, target, base_rule, below_base, stricter)
     calibration = {
         "base": base_entry(bundle, str(bundle.path)),
         "flights": [
@@ -240,7 +251,8 @@ def _calibrate(
         "normalisation": chosen.name,
         "normalisation_candidates": {c.name: c.summary() for c in cands},
         "target_false_alarms_per_hour": target,
-        "threshold_rule": rule,
+        "threshold_rule": base_rule,
+        "stricter_thresholds": sorted(stricter),
         "thresholds_below_base": below_base,
         "command": report["command"],
     }

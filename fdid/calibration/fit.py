@@ -114,11 +114,13 @@ def fit_parts(
     target_per_hour: float,
     rule: str,
     below_base: bool = False,
+    stricter: frozenset[str] = frozenset(),
 ) -> Fit:
     """Mahalanobis, thresholds and gate from scored flights (:func:`score_runs`): the
     detector's turns are every ``detector_every``-th window of a run from its first, as
     training chooses thresholds; the classifier's evidence is every window's. The thresholds
-    are never below the base bundle's unless ``below_base``."""
+    are never below the base bundle's unless ``below_base``; those named in ``stricter``
+    (manifest keys) take the "stricter" rule."""
     every = bundle.decision.detector_every
     turns = [f.errors[r[::every]] for f in flights for r in f.runs]  # type: ignore[index]
     scorer = Mahalanobis().fit(np.concatenate(turns))
@@ -155,8 +157,9 @@ def fit_parts(
         if trim is not None:
             floors["trim_threshold"] = trim
     thresholds = choose_trigger_thresholds(
-        scores, evidence, hours, decision, rule, floors, drops=drops, trims=trims
-    )
+        scores, evidence, hours, decision, rule, floors, drops=drops, trims=trims,
+        stricter=stricter,
+    )  # fmt: skip
     limits, share = None, None
     level = _gate_level(bundle)
     feats = [f.gate for f in flights if f.gate is not None and len(f.gate)]
@@ -203,6 +206,7 @@ def leave_one_out(
     rule: str,
     progress: Callable[[int, int], None] | None = None,
     below_base: bool = False,
+    stricter: frozenset[str] = frozenset(),
 ) -> list[HeldOut]:
     """Each flight run as the daemon would run it (:func:`evaluate_flight`) by the bundle whose
     Mahalanobis model, thresholds and gate were fitted on the other flights (the normalisation,
@@ -210,7 +214,7 @@ def leave_one_out(
     out = []
     for k, fr in enumerate(runs):
         others = [r for j, r in enumerate(runs) if j != k]
-        fit = fit_parts(bundle, norm, others, target_per_hour, rule, below_base)
+        fit = fit_parts(bundle, norm, others, target_per_hour, rule, below_base, stricter)
         b = calibrated(bundle, fit)
         o = evaluate_flight(b, fr.flight, networks=(fr.errors, fr.logp))  # type: ignore[arg-type]
         out.append(_held_out(b, fr, o))
@@ -264,6 +268,17 @@ def _gate_level(bundle: Bundle) -> float | None:
 def _gate_quantile(bundle: Bundle) -> float:
     gate = bundle.manifest["classifier"].get("gate") or {}
     return float((gate.get("choice") or {}).get("quantile", DEFAULT_QUANTILE))
+
+
+# a held-out peak's trigger → its threshold's manifest key
+PEAK_KEYS = {"detector": "threshold", "fast": "fault_threshold", "slow": "slow_threshold",
+             "thrust": "thrust_threshold", "trim": "trim_threshold"}  # fmt: skip
+
+
+def reached(held: list[HeldOut]) -> frozenset[str]:
+    """The thresholds (manifest keys) that some held-out flight went over: fitted on the other
+    flights, the empirical rule placed them too low for a flight it had not seen."""
+    return frozenset(PEAK_KEYS[k] for h in held for k, p in h.peaks.items() if p > 1.0)
 
 
 NORMALISATIONS = ("vehicle", "base")  # the vehicle's own mean and spread; the base bundle's
