@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections import Counter
 
+import pytest
+
 from fdid.bench.sitl_campaign import draw
 
 
@@ -32,3 +34,15 @@ def test_a_campaign_of_some_kinds_takes_the_seeds_draws_of_those_kinds():
     assert (
         main(["--flights", "1", "--out", "/nonexistent/x", "--seed", "1", "--kinds", "wrong"]) == 2
     )
+
+
+def test_the_campaign_is_also_a_subcommand_of_the_sitl_bench(capsys):
+    """``python -m fdid.bench.sitl campaign ...`` (the issue's spelling) runs the same parser."""
+    from fdid.bench.sitl import main
+
+    bad = ["campaign", "--flights", "1", "--out", "/nonexistent/x", "--seed", "1"]
+    assert main([*bad, "--kinds", "wrong"]) == 2
+    assert "--kinds: choose from" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["campaign", "--help"])
+    assert "python -m fdid.bench.sitl campaign" in capsys.readouterr().out

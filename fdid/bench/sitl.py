@@ -317,6 +317,17 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--motor", type=int, default=2, choices=(1, 2, 3, 4))
     f.add_argument("--speedup", type=int, default=1)
     f.add_argument("--json", action="store_true", help="the received FDID_FAULTs as JSON")
+    sub.add_parser(
+        "campaign",
+        add_help=False,
+        help="labelled flights on several SITL instances (campaign --help: its options; "
+        "the same as python -m fdid.bench.sitl_campaign)",
+    )
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["campaign"]:  # its own parser (fdid.bench.sitl_campaign)
+        from fdid.bench import sitl_campaign
+
+        return sitl_campaign.main(argv[1:])
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     sitl_dir = find_sitl()

@@ -183,7 +183,7 @@ def _job(args: tuple[str, FlightSpec, str, int]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fdid.bench.sitl_campaign", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m fdid.bench.sitl campaign", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--flights", type=int, required=True)
     p.add_argument("--out", type=Path, required=True)
