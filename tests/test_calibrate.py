@@ -497,7 +497,7 @@ def test_held_out_rule_takes_the_stricter_rule_only_where_a_held_out_flight_went
     assert t["slow_threshold"] == empirical.thresholds["slow_threshold"]
 
 
-def test_held_out_rule_is_said_in_the_manifest(vehicle_flights, tmp_path):
+def test_held_out_rule_is_said_in_the_manifest(vehicle_flights, tmp_path, capsys):
     from fdid.bundle import load_bundle
     from fdid.calibration.fit import PEAK_KEYS
     from fdid.cli import main
@@ -512,4 +512,12 @@ def test_held_out_rule_is_said_in_the_manifest(vehicle_flights, tmp_path):
         assert m["decision"]["threshold_rule"] == cal["threshold_rule"] == "empirical"
         assert set(cal["stricter_thresholds"]) <= set(PEAK_KEYS.values())
         load_bundle(out / sub)  # the daemon loads it
-    assert json.loads((out / "report.json").read_text())["threshold_rule"] == "held-out"
+    report = json.loads((out / "report.json").read_text())
+    assert report["threshold_rule"] == "held-out"
+    said = capsys.readouterr().out.count("--rule held-out: the stricter rule for")
+    tightened = 0
+    for section, sub in zip(report["bundles"], ("", "outputs"), strict=True):
+        cal = json.loads((out / sub / "manifest.json").read_text())["calibration"]
+        assert section["stricter_thresholds"] == cal["stricter_thresholds"]
+        tightened += bool(cal["stricter_thresholds"])
+    assert said == tightened  # the text says which, for each bundle tightened

@@ -266,6 +266,7 @@ def _calibrate(
     }
     section = rep.bundle_section(label, dest, fit, thr, held, target, bundle)
     section["left_out"] = left
+    section["stricter_thresholds"] = sorted(stricter)
     section["normalisation"] = {"chosen": chosen.name, **calibration["normalisation_candidates"]}
     return section, left
 

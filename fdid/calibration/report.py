@@ -145,6 +145,12 @@ def text(report: dict[str, Any]) -> str:
             else "never below the base's"
         )
         lines.append(f"  thresholds ({floor}): {th}")
+        if b.get("stricter_thresholds"):
+            names = ", ".join(b["stricter_thresholds"])
+            lines.append(
+                f"  --rule held-out: the stricter rule for {names} (a held-out flight went over "
+                "the empirical threshold); the flights held out again with it, below"
+            )
         if b["gate_calm_share"] is not None:
             lines.append(f"  model gate: calm on {100 * b['gate_calm_share']:.0f} % of them")
         loo = b["leave_one_out"]
