@@ -325,8 +325,9 @@ class Decider:
         named = self._named
         if named is None or named.kind != "prop_loss":
             return False
-        if not self.cfg.revise_loss_to_partial and cls.kind == "partial":
-            return set(cls.motors) == set(named.motors)
+        same = cls.kind == "partial" and set(cls.motors) == set(named.motors)
+        if same and not self.cfg.revise_loss_to_partial:
+            return True
         if not self.cfg.revise_keeps_motors:
             return False
         if cls.kind == "partial":

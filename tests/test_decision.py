@@ -371,6 +371,13 @@ def test_a_full_loss_is_not_revised_to_a_partial_loss_of_its_motor_when_asked(
     _check_revision(later, {"revise_loss_to_partial": to_partial}, revised, first)
 
 
+def test_both_revision_rules_together_keep_what_either_keeps():
+    both = {"revise_loss_to_partial": False, "revise_keeps_motors": True}
+    _check_revision("P1", both, None, "M1")  # the loss of M1 kept (revise_loss_to_partial)
+    _check_revision("P3", both, None, "M1+2")  # another motor's partial kept (keeps_motors)
+    _check_revision("P1", both, (1,), "M1+2")  # a partial of one of them: revised
+
+
 def _check_revision(
     later: str, settings: dict, revised: tuple[int, ...] | None, first: str = "M1+2"
 ) -> None:

@@ -238,7 +238,7 @@ def _calibrate(
             log.info("%s bundle: held out over %s: the stricter rule there", label,
                      ", ".join(sorted(stricter)))  # fmt: skip
             held = cf.leave_one_out(
-                bundle, runs, norm, target, "empirical", _progress(label), below_base, stricter
+                bundle, runs, norm, target, base_rule, _progress(label), below_base, stricter
             )
     fit = cf.fit_parts(bundle, norm, runs, target, base_rule, below_base, stricter)
     calibration = {

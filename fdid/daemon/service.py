@@ -441,8 +441,7 @@ class Service:
                 jump_s,
                 len(v.samples),
             )
-            self._release_held()
-            self.pipeline.reset()
+            self.pipeline.reset()  # the held sample went in before the verdict (_on_imu)
             if self.motor_feed is not None:
                 self.motor_feed.reset()
             self._alert_open = False
