@@ -116,11 +116,16 @@ models-family: setup
 	$(BIN)/fdid gate --models data/models-family/outputs --data $(FAMILY)-train \
 		--data $(FAMILY)-val-normal
 
-# Section 18's experiment: the default recipe (IMU only) trained on the same family
+# The IMU-only path trained on the same family with its hard normal flight as negatives
+# (docs/recipes/family-imu-negatives.yaml, docs/learning_experiments.md §34; §18 had the default
+# recipe): fewer false alarms on unseen family members than the F450's IMU path, but worse on
+# ArduCopter SITL once calibrated, so models-family/ keeps the F450's. Needs models-family's
+# campaigns; writes data/models-family-imu (IMU only).
 models-family-imu: setup
-	$(BIN)/fdid train --data $(FAMILY)-train --val-data $(FAMILY)-val-normal \
-		--out data/checkpoints/family
-	$(BIN)/fdid export --checkpoint data/checkpoints/family --out data/models-family-imu
+	$(BIN)/fdid train --config docs/recipes/family-imu-negatives.yaml --data $(FAMILY)-train \
+		--val-data $(FAMILY)-val-normal --negatives-data $(FAMILY)-train-normal \
+		--out data/checkpoints/family-imu-neg
+	$(BIN)/fdid export --checkpoint data/checkpoints/family-imu-neg --out data/models-family-imu
 	$(BIN)/fdid gate --models data/models-family-imu --data $(FAMILY)-train \
 		--data $(FAMILY)-val-normal
 
