@@ -10,7 +10,8 @@ import pytest
 from fdid.errors import ConfigError
 from fdid.learn.config import load_config
 
-RECIPES = sorted((Path(__file__).resolve().parents[1] / "docs" / "recipes").glob("*.yaml"))
+RECIPE_DIR = Path(__file__).resolve().parents[1] / "docs" / "recipes"
+RECIPES = sorted(RECIPE_DIR.glob("*.yaml"))
 
 
 def test_there_are_recipes() -> None:
@@ -24,7 +25,7 @@ def test_recipe_loads(path: Path) -> None:
 
 
 def test_family_imu_recipe_reads_the_imu_only() -> None:
-    cfg = load_config(RECIPES[0].parent / "family-imu-negatives.yaml")
+    cfg = load_config(RECIPE_DIR / "family-imu-negatives.yaml")
     assert cfg.data.channels == ("accel", "gyro")
     assert cfg.hard_negatives.count == 3000
     assert cfg.decision.revise_loss_to_partial is False

@@ -10,19 +10,12 @@ import numpy as np
 
 from fdid.bundle import Bundle
 from fdid.calibration.checks import FlightCheck
-from fdid.calibration.fit import Fit, HeldOut
+from fdid.calibration.fit import PEAK_KEYS, Fit, HeldOut
 from fdid.windows import CHANNEL_GROUPS
 
 MIN_MINUTES = 10.0  # less normal flight than this gives thresholds nobody should trust
 GOOD_MINUTES = 20.0
 LOW_SPREAD = 0.3  # a gyro spread under this share of the base's: hardly any manoeuvring
-TRIGGERS = (
-    ("detector", "threshold"),
-    ("fast", "fault_threshold"),
-    ("slow", "slow_threshold"),
-    ("thrust", "thrust_threshold"),
-    ("trim", "trim_threshold"),
-)
 
 
 def bundle_section(
@@ -61,7 +54,7 @@ def bundle_section(
             "and calibrate again"
         )
     thresholds = {}
-    for name, key in TRIGGERS:
+    for name, key in PEAK_KEYS.items():
         choice: Any = t.get(f"{key}_choice")
         if t.get(key) is not None and choice is not None:
             thresholds[name] = {
