@@ -4,11 +4,14 @@ them, so both sides agree by construction."""
 
 from __future__ import annotations
 
+import numpy as np
+
 GRAVITY_MSS = 9.80665
 INT16_MAX = 32767
 
 
 _MG_PER_MSS = 1000.0 / GRAVITY_MSS
+MG_PER_MSS = _MG_PER_MSS
 
 
 def accel_to_mg(accel_mss: float) -> int:
@@ -48,3 +51,10 @@ def mgauss_to_mag(mgauss: float) -> float:
 ACCEL_MG_LSB_MSS = GRAVITY_MSS / 1000.0
 GYRO_MRADS_LSB_RADS = 1.0e-3
 MAG_MGAUSS_LSB_GAUSS = 1.0e-3
+
+
+def to_int16_units(values: np.ndarray, per_si: float) -> np.ndarray:
+    """The array form of ``accel_to_mg`` (``per_si`` = ``MG_PER_MSS``), ``gyro_to_mrads`` and
+    ``mag_to_mgauss`` (1000): ``values * per_si`` rounded half to even, as ``round``, and clamped
+    to ±INT16_MAX; int64, the same integers element by element."""
+    return np.clip(np.rint(values * per_si), -INT16_MAX, INT16_MAX).astype(np.int64)

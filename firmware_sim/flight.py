@@ -23,7 +23,14 @@ from firmware_sim.design import VehicleModel, build
 from firmware_sim.environment import Environment, WindField, turbulence_w20_ms
 from firmware_sim.errors import ConfigError, SimulationError
 from firmware_sim.faults import FaultSpec
-from firmware_sim.imu import EARTH_FIELD_NED_GAUSS, ImuModel, ImuSample, ImuSpec, body_from_ned
+from firmware_sim.imu import (
+    EARTH_FIELD_NED_GAUSS,
+    ImuModel,
+    ImuSample,
+    ImuSpec,
+    body_from_ned,
+    body_from_ned_block,
+)
 from firmware_sim.imu_vehicle import ImuTiming, VehicleImuModel
 from firmware_sim.mavlink_out import Streamer, Telemetry
 from firmware_sim.missions import Mission, make_mission
@@ -39,6 +46,7 @@ POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset .
 POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
 POST_PARTIAL_S = 10.0
 OUTER_LOOP_HZ = 100.0  # position/velocity loops; attitude, rate and mixer run every physics step
+IMU_BLOCK = 256  # IMU samples computed at once when nothing needs them live (a recording)
 # MAVLink enums used in telemetry (common.xml)
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 MODE_STABILIZE, MODE_AUTO, MODE_LAND = 0, 3, 9  # ArduCopter's numbers, for familiarity
@@ -224,7 +232,12 @@ class Flight:
         on_sample: SampleHook | None = None,
         should_stop: Callable[[], bool] | None = None,
     ) -> dict[str, Any]:
-        """Fly to the end; return the label (truth) of the flight."""
+        """Fly to the end; return the label (truth) of the flight.
+
+        With no link, no pacing and no ``on_sample`` nothing needs an IMU sample the moment it is
+        taken, so the IMU inputs are gathered and the samples computed ``IMU_BLOCK`` at a time
+        (``ImuModel.sample_block``); the streamer holds what follows them back until then, and
+        the sinks get the same bytes in the same order."""
         cfg = self.config
         env = self.environment
         hz = self.physics_hz
@@ -286,6 +299,7 @@ class Flight:
         vib = _vib_gain(rotors.health)
         phase = mission.phase(0.0)
         timing = self.imu_timing
+        block = None if (link is not None or realtime or on_sample is not None) else _ImuInputs()
         while True:
             t = k * dt
             if k >= onset_step:
@@ -344,7 +358,21 @@ class Flight:
             if impact_s is not None and not _plausible(state):
                 break  # JSBSim's ground reactions after a hard crash: the flight is over
             t_usec = boot_usec + round(k * step_usec)
-            if imu_due(t_usec):
+            if block is not None and imu_due(t_usec):
+                if timing is None:
+                    streamer.defer_imu(t_usec, block.n)
+                    stats.imu_samples += 1
+                else:
+                    jitter_us, dropped = timing.next()
+                    if dropped:
+                        streamer.skip_imu(t_usec)
+                    else:
+                        streamer.defer_imu(t_usec, block.n, t_usec + jitter_us)
+                        stats.imu_samples += 1
+                block.add(state, rotors, vib)
+                if block.n == IMU_BLOCK:
+                    block.flush(imu0, imu1, streamer)
+            elif imu_due(t_usec):
                 field = body_from_ned(state.euler_rad, EARTH_FIELD_NED_GAUSS)
                 sf, rate, speeds = (
                     state.specific_force_body_mss,
@@ -408,6 +436,8 @@ class Flight:
                 should_stop is not None and k % poll_every == 0 and should_stop()
             ):
                 break
+        if block is not None:
+            block.flush(imu0, imu1, streamer)
         stats.end_s = t
         outputs = streamer.outputs_label()
         outputs["rate_hz_end"] = outputs["rate_hz"]  # rate requests may have changed it
@@ -547,6 +577,43 @@ class Flight:
             "stats": self.stats.as_dict(),
             "simulator": {"firmware_sim": __version__, "jsbsim": _jsbsim_version()},
         }
+
+
+class _ImuInputs:
+    """What the IMUs read at each instant of a block, gathered as flat lists until ``flush``."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._sf: list[float] = []
+        self._rate: list[float] = []
+        self._euler: list[float] = []
+        self._speed: list[float] = []
+        self._phase: list[float] = []
+        self._vib: list[float] = []
+
+    def add(self, state: TrueState, rotors: Rotors, vib: list[float]) -> None:
+        self._sf.extend(state.specific_force_body_mss)
+        self._rate.extend(state.rate_body_rads)
+        self._euler.extend(state.euler_rad)
+        self._speed.extend(rotors.speed_rads)
+        self._phase.extend(rotors.phase_rad)
+        self._vib.extend(vib)
+        self.n += 1
+
+    def flush(self, imu0: ImuModel, imu1: ImuModel, streamer: Streamer) -> None:
+        """Both IMUs' samples of the block, and the streamer's held messages written."""
+        if self.n:
+            n = self.n
+            sf = np.array(self._sf).reshape(n, 3)
+            rate = np.array(self._rate).reshape(n, 3)
+            field = body_from_ned_block(np.array(self._euler).reshape(n, 3), EARTH_FIELD_NED_GAUSS)
+            speed = np.array(self._speed).reshape(n, 4)
+            phase = np.array(self._phase).reshape(n, 4)
+            vib = np.array(self._vib).reshape(n, 4)
+            s0 = imu0.sample_block(sf, rate, field, speed, phase, vib)
+            s1 = imu1.sample_block(sf, rate, field, speed, phase, vib)
+            streamer.flush_imu(s0, s1)
+        self.__init__()
 
 
 def _plausible(state: TrueState) -> bool:

@@ -4,6 +4,8 @@ quantisation.
 
 Noise is drawn in blocks from the flight's own generator so a seed gives the same samples, and so
 the per-sample cost stays a few scalar operations (campaigns run at ≥ 50× real time).
+``sample_block`` computes many samples at once with numpy, the same arithmetic in the same order
+(a recording with no live link uses it: the inputs of a block are gathered first).
 """
 
 from __future__ import annotations
@@ -41,6 +43,28 @@ class ImuSpec:
 
 
 @dataclass(slots=True)
+class ImuBlock:
+    """``n`` samples at once: (n, 3) arrays in SI, body FRD axes, quantised as ``ImuSample``'s."""
+
+    accel_mss: np.ndarray
+    gyro_rads: np.ndarray
+    mag_gauss: np.ndarray
+    temperature_degc: float
+
+    @classmethod
+    def quantised(
+        cls, accel_mss: np.ndarray, gyro_rads: np.ndarray, mag_gauss: np.ndarray, temp: float
+    ) -> ImuBlock:
+        """From the sensor's true readings: each clipped to its range and rounded to its LSB."""
+        return cls(
+            quantise(accel_mss, ACCEL_RANGE_MSS, ACCEL_LSB_MSS),
+            quantise(gyro_rads, GYRO_RANGE_RADS, GYRO_LSB_RADS),
+            quantise(mag_gauss, MAG_RANGE_GAUSS, MAG_LSB_GAUSS),
+            temp,
+        )
+
+
+@dataclass(slots=True)
 class ImuSample:
     """One IMU sample in SI, body FRD axes, stamped with vehicle time."""
 
@@ -62,6 +86,25 @@ def body_from_ned(euler_rad: tuple[float, float, float], v: tuple[float, float, 
     by = (sf * st * cp - cf * sp) * x + (sf * st * sp + cf * cp) * y + sf * ct * z
     bz = (cf * st * cp + sf * sp) * x + (cf * st * sp - sf * cp) * y + cf * ct * z
     return bx, by, bz
+
+
+def body_from_ned_block(euler_rad: np.ndarray, v: tuple[float, float, float]) -> np.ndarray:
+    """``body_from_ned`` for (n, 3) Euler angles: (n, 3), the same arithmetic in the same order."""
+    phi, theta, psi = euler_rad[:, 0], euler_rad[:, 1], euler_rad[:, 2]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    x, y, z = v
+    bx = ct * cp * x + ct * sp * y - st * z
+    by = (sf * st * cp - cf * sp) * x + (sf * st * sp + cf * cp) * y + sf * ct * z
+    bz = (cf * st * cp + sf * sp) * x + (cf * st * sp - sf * cp) * y + cf * ct * z
+    return np.stack((bx, by, bz), axis=1)
+
+
+def quantise(x: np.ndarray, limit: float, lsb: float) -> np.ndarray:
+    """Clip to ±``limit`` and round to a multiple of ``lsb`` (half to even, as ``round``); a zero
+    is +0.0 as ``round(x) * lsb`` gives, never -0.0."""
+    return np.rint(np.clip(x, -limit, limit) / lsb) * lsb + 0.0
 
 
 class ImuModel:
@@ -94,16 +137,70 @@ class ImuModel:
         self._hover_w2 = hover_speed_rads**2
         self._phase = [float(x) for x in rng.uniform(0.0, 2.0 * math.pi, 4)]  # imbalance angle
         self._noise = np.empty((0, 9))
+        self._rows: list[list[float]] | None = None  # self._noise as lists, for ``sample``
         self._k = 0
         self.temperature_degc = temperature_degc
 
+    def _draw_noise(self) -> None:
+        self._noise = self._rng.standard_normal((_BLOCK, 9)) * self._sigma
+        self._rows = None
+        self._k = 0
+
     def _next_noise(self) -> list[float]:
         if self._k >= len(self._noise):
-            self._noise = (self._rng.standard_normal((_BLOCK, 9)) * self._sigma).tolist()
-            self._k = 0
-        row = self._noise[self._k]
+            self._draw_noise()
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = self._noise.tolist()
+        row = rows[self._k]
         self._k += 1
         return row
+
+    def _noise_rows(self, n: int) -> np.ndarray:
+        """The next ``n`` rows of noise, (n, 9): the draws ``_next_noise`` gives one by one."""
+        parts = []
+        while n > 0:
+            if self._k >= len(self._noise):
+                self._draw_noise()
+            k = self._k
+            take = min(n, len(self._noise) - k)
+            parts.append(self._noise[k : k + take])
+            self._k = k + take
+            n -= take
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def _vibration_block(self, speeds: np.ndarray, phase: np.ndarray, vib: np.ndarray):
+        """Each sample's six vibration terms (accel xyz, gyro xyz before their gains), (n, 6)."""
+        v = np.zeros((len(speeds), 6))
+        inv_w2 = 1.0 / self._hover_w2
+        for i in range(4):
+            w, gain = speeds[:, i], vib[:, i]
+            on = (w > 0.0) & (gain > 0.0)
+            if not on.any():
+                continue
+            amp = self.imbalance[i] * gain * w * w * inv_w2 * np.sin(phase[:, i] + self._phase[i])
+            v = np.where(on[:, None], v + amp[:, None] * np.asarray(self._vib_dir[i]), v)
+        return v
+
+    def sample_block(
+        self,
+        specific_force_mss: np.ndarray,
+        rate_rads: np.ndarray,
+        field_body_gauss: np.ndarray,
+        speeds_rads: np.ndarray,
+        phase_rad: np.ndarray,
+        vib_gain: np.ndarray,
+    ) -> ImuBlock:
+        """``sample`` for ``n`` instants at once (inputs (n, 3) and (n, 4)): the same values, from
+        the same noise draws, as ``n`` calls of ``sample``."""
+        s = self.spec
+        n = self._noise_rows(len(specific_force_mss))
+        v = self._vibration_block(speeds_rads, phase_rad, vib_gain)
+        ab, gb = np.asarray(self.accel_bias), np.asarray(self.gyro_bias)
+        accel = specific_force_mss + ab + n[:, 0:3] + s.vib_accel_mss * v[:, 0:3]
+        gyro = rate_rads + gb + n[:, 3:6] + s.vib_gyro_rads * v[:, 3:6]
+        mag = field_body_gauss + np.asarray(self.mag_bias) + n[:, 6:9]
+        return ImuBlock.quantised(accel, gyro, mag, self.temperature_degc)
 
     def sample(
         self,

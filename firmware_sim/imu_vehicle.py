@@ -23,6 +23,7 @@ from firmware_sim.imu import (
     GYRO_RANGE_RADS,
     MAG_LSB_GAUSS,
     MAG_RANGE_GAUSS,
+    ImuBlock,
     ImuModel,
     ImuSample,
     ImuSpec,
@@ -135,6 +136,7 @@ class VehicleImuModel(ImuModel):
                 )
             )
         self._table = table
+        self._table_np = np.array(table)
 
     def _settle(self, x: list[float]) -> list[float]:
         """Filter state that starts settled on ``x`` (two delay elements per channel)."""
@@ -222,6 +224,75 @@ class VehicleImuModel(ImuModel):
             round((ml if x2 > ml else (-ml if x2 < -ml else x2)) / mq) * mq,
         )
         return ImuSample(time_usec, accel, gyro, mag, self.temperature_degc)
+
+    def sample_block(
+        self,
+        specific_force_mss: np.ndarray,
+        rate_rads: np.ndarray,
+        field_body_gauss: np.ndarray,
+        speeds_rads: np.ndarray,
+        phase_rad: np.ndarray,
+        vib_gain: np.ndarray,
+    ) -> ImuBlock:
+        """``sample`` for ``n`` instants at once: the same arithmetic in the same order (the
+        biquads' recursion still runs sample by sample, on plain floats), so the same values."""
+        s = self.spec
+        n = self._noise_rows(len(specific_force_mss))
+        v = np.zeros((len(n), 6))
+        inv_w2 = 1.0 / self._hover_w2
+        table, inv_dw, top = self._table_np, self._inv_dw, TABLE_BINS - 1
+        for i in range(4):
+            w, gain = speeds_rads[:, i], vib_gain[:, i]
+            on = (w > 0.0) & (gain > 0.0)
+            if not on.any():
+                continue
+            g = table[np.clip((w * inv_dw).astype(np.int64), 0, top)]
+            base = self.imbalance[i] * gain * w * w * inv_w2
+            s1 = base * np.sin(phase_rad[:, i] + self._phase[i])
+            s2 = base * np.sin(2.0 * phase_rad[:, i] + self._phase2[i])
+            d, e = np.asarray(self._vib_dir[i]), np.asarray(self._vib_dir2[i])
+            acc = (s1 * g[:, 0])[:, None] * d[:3] + (s2 * g[:, 1])[:, None] * e[:3]
+            gyr = (s1 * g[:, 2])[:, None] * d[3:] + (s2 * g[:, 3])[:, None] * e[3:]
+            v = np.where(on[:, None], v + np.concatenate((acc, gyr), axis=1), v)
+        sc = np.asarray(self.scale)
+        x = np.concatenate(
+            (
+                sc[:3] * specific_force_mss + np.asarray(self.accel_bias) + n[:, 0:3],
+                sc[3:] * rate_rads + np.asarray(self.gyro_bias) + n[:, 3:6],
+            ),
+            axis=1,
+        )
+        if self._state is None:
+            self._state = self._settle(x[0].tolist())
+        y = np.empty_like(x)
+        st = self._state
+        for i, c in enumerate(self._coeffs):
+            if c is None:
+                y[:, i] = x[:, i]
+                continue
+            d1, d2 = st[2 * i], st[2 * i + 1]
+            d, d1, d2 = _all_pole(x[:, i].tolist(), c[3], c[4], d1, d2)
+            y[:, i] = d[2:] * c[0] + d[1:-1] * c[1] + d[:-2] * c[2]
+            st[2 * i], st[2 * i + 1] = d1, d2
+        accel = y[:, 0:3] + s.vib_accel_mss * v[:, 0:3]
+        gyro = y[:, 3:6] + s.vib_gyro_rads * v[:, 3:6]
+        mag = field_body_gauss + np.asarray(self.mag_bias) + n[:, 6:9]
+        return ImuBlock.quantised(accel, gyro, mag, self.temperature_degc)
+
+
+def _all_pole(
+    x: list[float], a1: float, a2: float, d1: float, d2: float
+) -> tuple[np.ndarray, float, float]:
+    """A biquad's recursive half (direct form II) over a block: the delay line, the two values
+    before the block first, then the state after it."""
+    out = [d2, d1]
+    append = out.append
+    for xn in x:
+        d0 = xn - d1 * a1 - d2 * a2
+        append(d0)
+        d2 = d1
+        d1 = d0
+    return np.array(out), d1, d2
 
 
 def _applied(rate_hz: float, cutoff_hz: float, coeffs: tuple | None) -> float:

@@ -13,10 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
+
 from fdid import mav
 from fdid.units import accel_to_mg, gyro_to_mrads, mag_to_mgauss
 from firmware_sim.errors import ConfigError
-from firmware_sim.imu import ImuSample
+from firmware_sim.framing import HIGHRES_FIELDS, OUTPUT_CHANNELS, UINT32_WRAP, Framer
+from firmware_sim.held_block import HeldBlock
+from firmware_sim.imu import ImuBlock, ImuSample
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +55,8 @@ HIGHRES_IMU = 105
 EXTENDED_SYS_STATE = 245
 SERVO_OUTPUT_RAW = 36
 ACTUATOR_OUTPUT_STATUS = 375
-IMU_MESSAGES = (RAW_IMU, SCALED_IMU, HIGHRES_IMU, SCALED_IMU2)
+IMU_MESSAGES = (RAW_IMU, SCALED_IMU, HIGHRES_IMU, SCALED_IMU2)  # the order sent in an instant
 TELEMETRY_MESSAGES = (HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, ATTITUDE, LOCAL_POSITION_NED)
-HIGHRES_FIELDS = 0x01FF | 0x1000  # accel, gyro, mag and temperature are fresh in every message
 
 # Motor outputs: "servo" is ArduPilot's (and PX4's) SERVO_OUTPUT_RAW, "actuator" a PX4-like
 # vehicle's ACTUATOR_OUTPUT_STATUS instead, "none" a vehicle that streams neither.
@@ -68,8 +71,6 @@ OUTPUTS_ENV = "FIRMWARE_SIM_OUTPUTS"
 # (nothing until a ground station asks), Plane and Rover 1 Hz, Sub 2 Hz
 # (GCS_MAVLink_Parameters.cpp); the simulated autopilot streams 2 Hz until asked for more.
 RC_CHAN_DEFAULT_HZ = 2.0
-OUTPUT_CHANNELS = 4  # outputs 1-4 are motors 1-4 (ArduPilot SERVOn_FUNCTION 33-36, PX4 Quad-X)
-UINT32_WRAP = 1 << 32  # SERVO_OUTPUT_RAW.time_usec is a uint32: it wraps after 71.6 minutes
 
 # REQUEST_DATA_STREAM groups, as ArduPilot maps them
 DATA_STREAMS = {
@@ -118,6 +119,20 @@ def _imu_ints(sample: ImuSample) -> tuple[int, ...]:
     )  # fmt: skip
 
 
+_STAMP = struct.Struct(">Q").pack
+
+
+def tlog_stamp(time_usec: int) -> bytes:
+    """The 8 bytes before a message in a tlog: a big-endian uint64 of µs."""
+    return _STAMP(TLOG_EPOCH_USEC + time_usec)
+
+
+def tlog_stamps(time_usec: np.ndarray) -> np.ndarray:
+    """``tlog_stamp`` of many instants: (m, 8) uint8."""
+    stamps = (time_usec.astype(np.uint64) + np.uint64(TLOG_EPOCH_USEC)).astype(">u8")
+    return stamps.view(np.uint8).reshape(len(time_usec), 8)
+
+
 class TlogWriter:
     """pymavlink's telemetry-log format: each message preceded by a big-endian uint64 of µs.
 
@@ -149,6 +164,13 @@ class TlogWriter:
         if len(b) >= self.FLUSH_BYTES:
             self.flush()
 
+    def write_records(self, data: bytes) -> None:
+        """Whole tlog records, already stamped (``tlog_stamp``, ``tlog_stamps``)."""
+        b = self._buf
+        b += data
+        if len(b) >= self.FLUSH_BYTES:
+            self.flush()
+
     def flush(self) -> None:
         """Write out what is gathered."""
         self._f.write(self._buf)
@@ -159,64 +181,6 @@ class TlogWriter:
         if not self._f.closed:
             self.flush()
             self._f.close()
-
-
-class Framer:
-    """MAVLink 2 framing with pymavlink's own message definitions (wire order, struct format,
-    CRC extra) and fastcrc; several times quicker than ``msg.pack`` for the hot IMU path, and
-    checked against pymavlink's parser in the tests. Signing is not supported here."""
-
-    def __init__(self, mav_obj: Any) -> None:
-        import fastcrc
-
-        self.mav = mav_obj
-        self._crc = fastcrc.crc16.mcrf4xx
-        self._layouts: dict[type, tuple] = {}
-
-    def _layout(self, cls: type) -> tuple:
-        """(pack, field order or None, CRC extra byte, the header's last five bytes). The source
-        system and component are read here once: a Streamer never changes them."""
-        layout = self._layouts.get(cls)
-        if layout is None:
-            order = [cls.fieldnames.index(n) for n in cls.ordered_fieldnames]
-            identity = order == list(range(len(order)))
-            msg_id = cls.id
-            mav_obj = self.mav
-            tail = bytes(
-                (
-                    mav_obj.srcSystem,
-                    mav_obj.srcComponent,
-                    msg_id & 0xFF,
-                    (msg_id >> 8) & 0xFF,
-                    msg_id >> 16,
-                )
-            )
-            layout = (cls.unpacker.pack, None if identity else order, bytes((cls.crc_extra,)), tail)
-            self._layouts[cls] = layout
-        return layout
-
-    def frame(self, cls: type, *values: Any) -> bytes:
-        """Pack ``cls``'s fields (given in declaration order) into one MAVLink 2 frame."""
-        pack, order, crc_extra, tail = self._layouts.get(cls) or self._layout(cls)
-        payload = pack(*values) if order is None else pack(*[values[i] for i in order])
-        payload = payload.rstrip(b"\x00") or payload[:1]
-        mav_obj = self.mav
-        seq = mav_obj.seq
-        mav_obj.seq = (seq + 1) & 0xFF
-        body = bytes((0xFD, len(payload), 0, 0, seq)) + tail + payload
-        return body + self._crc(body[1:] + crc_extra).to_bytes(2, "little")
-
-    def frame_wire(self, cls: type, *values: Any) -> bytes:
-        """As ``frame``, with the fields given in wire order (``cls.ordered_fieldnames``): no
-        reordering on the hot path of a message whose wire order differs."""
-        pack, _order, crc_extra, tail = self._layouts.get(cls) or self._layout(cls)
-        payload = pack(*values)
-        payload = payload.rstrip(b"\x00") or payload[:1]
-        mav_obj = self.mav
-        seq = mav_obj.seq
-        mav_obj.seq = (seq + 1) & 0xFF
-        body = bytes((0xFD, len(payload), 0, 0, seq)) + tail + payload
-        return body + self._crc(body[1:] + crc_extra).to_bytes(2, "little")
 
 
 def output_mode(outputs: str | None) -> str:
@@ -264,10 +228,13 @@ class Streamer:
         self._tel_next = 0.0
         self._out_next = _INF if self.output_id is None else 0.0
         self._imu_on = list(IMU_MESSAGES)
+        self._imu_bits = [(1 << i, m) for i, m in enumerate(IMU_MESSAGES)]  # (bit, id), on ones
         self._tel_on = list(TELEMETRY_MESSAGES)
         self.slack_us = 0.5e6 / max_hz  # a message is due within half a physics step
         self.counts: dict[int, int] = dict.fromkeys(self.interval_us, 0)
         self.commands_seen = 0
+        self._held: HeldBlock | None = None  # deferred IMU samples: held until flush_imu
+        self._dtypes: dict[type, np.dtype] = {}
         if output_hz:  # None or 0: the default rate
             if self.output_id is None:
                 raise ConfigError("an output rate needs outputs (servo or actuator), not none")
@@ -304,6 +271,7 @@ class Streamer:
         """Recompute which messages are on and when each group is next due (after a request)."""
         iv = self.interval_us
         self._imu_on = [m for m in IMU_MESSAGES if iv[m] >= 0]
+        self._imu_bits = [(1 << i, m) for i, m in enumerate(IMU_MESSAGES) if iv[m] >= 0]
         self._tel_on = [m for m in TELEMETRY_MESSAGES if iv[m] >= 0]
         self._refresh_imu()
         self._refresh_tel()
@@ -366,12 +334,21 @@ class Streamer:
 
     def _write(self, t_usec: int, buf: bytes, msg_id: int) -> None:
         self.counts[msg_id] = self.counts.get(msg_id, 0) + 1
+        if self._held is not None:
+            self._held.add_ready(t_usec, [buf])
+            return
         for sink in self.sinks:
             sink(t_usec, buf)
 
     def _write_batch(self, t_usec: int, bufs: list[bytes]) -> None:
         """Several frames of one instant to every sink; a sink with ``write_batch`` (the tlog)
         takes them in one call, any other sink frame by frame, in order."""
+        if self._held is not None:
+            self._held.add_ready(t_usec, bufs)
+            return
+        self._to_sinks(t_usec, bufs)
+
+    def _to_sinks(self, t_usec: int, bufs: list[bytes]) -> None:
         for sink in self.sinks:
             batch = getattr(sink, "write_batch", None)
             if batch is not None:
@@ -440,6 +417,54 @@ class Streamer:
             self._write_batch(t_usec, bufs)
         self._refresh_imu()
 
+    # --- IMU samples computed a block at a time (a recording with no live link) ---------------
+    def defer_imu(self, t_usec: int, slot: int, stamp_usec: int | None = None) -> None:
+        """``send_imu`` for sample ``slot`` of a block not computed yet: the messages due now are
+        booked and numbered, and they and everything sent after them are held until
+        ``flush_imu``; the sinks then get the same bytes in the same order as from ``send_imu``."""
+        mask = n = 0
+        counts, nd, iv = self.counts, self._next_due, self.interval_us
+        soon = t_usec + self.slack_us
+        first = _INF
+        for bit, msg_id in self._imu_bits:  # due() and _refresh_imu() written out
+            nxt = nd[msg_id]
+            if soon >= nxt:
+                interval = iv[msg_id]
+                nxt += interval
+                if nxt <= t_usec:
+                    nxt = t_usec + interval
+                nd[msg_id] = nxt
+                mask |= bit
+                n += 1
+                counts[msg_id] += 1
+            if nxt < first:
+                first = nxt
+        self._imu_next = first
+        if not n:
+            return
+        held = self._held
+        if held is None:
+            held = self._held = HeldBlock(self.framer, self._m, self._dtypes)
+        mav_obj = self.mav
+        seq = mav_obj.seq
+        mav_obj.seq = (seq + n) & 0xFF
+        held.add_imu(t_usec, t_usec if stamp_usec is None else stamp_usec, mask, seq, slot)
+
+    def flush_imu(self, imu0: ImuBlock, imu1: ImuBlock) -> None:
+        """Frame the deferred IMU messages from the block's samples (IMU 1 as SCALED_IMU2) and
+        write everything held, in order: a tlog takes the block's records in one piece."""
+        held, self._held = self._held, None
+        if not held:
+            return
+        sinks = self.sinks
+        if sinks and all(type(sink) is TlogWriter for sink in sinks):
+            data = held.tlog_bytes(imu0, imu1, tlog_stamps, tlog_stamp)
+            for sink in sinks:
+                sink.write_records(data)
+            return
+        for t_usec, frames in held.frames(imu0, imu1):
+            self._to_sinks(t_usec, frames)
+
     def send_outputs(self, t_usec: int, pwm_us: list[int]) -> None:
         """Emit the motor-output message if due: the PWM the autopilot last wrote to outputs 1-4.
 
@@ -454,6 +479,12 @@ class Streamer:
         nxt = self._next_due[out] + interval
         nxt = nxt if nxt > t_usec else t_usec + interval
         self._next_due[out] = self._out_next = nxt
+        if self._held is not None:  # framed with the IMU block it falls in
+            self.counts[out] = self.counts.get(out, 0) + 1
+            mav_obj = self.mav
+            self._held.add_outputs(t_usec, mav_obj.seq, out == SERVO_OUTPUT_RAW, pwm_us)
+            mav_obj.seq = (mav_obj.seq + 1) & 0xFF
+            return
         m = self._m
         p0, p1, p2, p3 = pwm_us
         if out == SERVO_OUTPUT_RAW:  # wire order: time, servo1..8, port (0), servo9..16
@@ -489,8 +520,8 @@ class Streamer:
             self._write(t_usec, buf, ATTITUDE)
         if self.due(LOCAL_POSITION_NED, t_usec):
             p, v = tel.pos_ned_m, tel.vel_ned_ms
-            msg = m.MAVLink_local_position_ned_message(boot_ms, *p, *v)
-            self._emit(t_usec, msg, LOCAL_POSITION_NED)
+            buf = self.framer.frame(m.MAVLink_local_position_ned_message, boot_ms, *p, *v)
+            self._write(t_usec, buf, LOCAL_POSITION_NED)
         if self.due(SYS_STATUS, t_usec):
             sensors = (
                 m.MAV_SYS_STATUS_SENSOR_3D_GYRO
