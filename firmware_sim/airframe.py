@@ -229,5 +229,5 @@ class Airframe:
             specific_force_body_mss=(g[13]() * FT_M, g[14]() * FT_M, g[15]() * FT_M),
             air_body_ms=(g[16]() * FT_M, g[17]() * FT_M, g[18]() * FT_M),
             height_agl_m=h,
-            on_ground=any(f() != 0.0 for f in wow),
+            on_ground=wow[0]() != 0.0 or wow[1]() != 0.0 or wow[2]() != 0.0,
         )

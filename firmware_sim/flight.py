@@ -46,7 +46,7 @@ POST_LOSS_S = 3.0  # a flight with a propeller loss ends this long after onset .
 POST_IMPACT_S = 0.3  # ... or this long after it hits the ground
 POST_PARTIAL_S = 10.0
 OUTER_LOOP_HZ = 100.0  # position/velocity loops; attitude, rate and mixer run every physics step
-IMU_BLOCK = 256  # IMU samples computed at once when nothing needs them live (a recording)
+IMU_BLOCK = 1024  # IMU samples computed at once when nothing needs them live (a recording)
 # MAVLink enums used in telemetry (common.xml)
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 MODE_STABILIZE, MODE_AUTO, MODE_LAND = 0, 3, 9  # ArduCopter's numbers, for familiarity
