@@ -174,3 +174,49 @@ def test_block_path_with_uneven_imu_messages(tmp_path):
         counts = streamer.counts
     assert out[0] == out[1]
     assert 0 < counts[SCALED_IMU2] < counts[27] / 2
+
+
+def test_held_block_frames_rows_that_truncate_differently(tmp_path):
+    """Motor outputs of 0 µs (a payload MAVLink 2 truncates further) among ordinary ones: that
+    kind is framed one by one; the tlog and a second sink still get the live path's bytes."""
+    from firmware_sim.imu import ImuBlock, ImuSample
+
+    rng = np.random.default_rng(4)
+    n = 40
+    blocks = [
+        ImuBlock(rng.normal(0, 3, (n, 3)), rng.normal(0, 1, (n, 3)), rng.normal(0, 0.3, (n, 3)), t)
+        for t in (35.0, 38.0)
+    ]
+    pwm = [[0, 0, 0, 0] if k % 7 == 0 else [1100 + k, 1200, 1300, 1400] for k in range(n)]
+    out = {}
+    for mode in ("live", "held", "held-tlog"):
+        streamer = Streamer(200.0, 400.0, outputs="servo", output_hz=200.0)
+        writer = TlogWriter(tmp_path / f"{mode}.tlog")
+        listed = _ListSink()
+        streamer.sinks += [writer] if mode == "held-tlog" else [writer, listed]
+        for k in range(n):
+            t_usec = 10_000_000 + 5000 * k
+            if mode == "live":
+                s0, s1 = (
+                    ImuSample(
+                        t_usec,
+                        tuple(b.accel_mss[k]),
+                        tuple(b.gyro_rads[k]),
+                        tuple(b.mag_gauss[k]),
+                        b.temperature_degc,
+                    )
+                    for b in blocks
+                )
+                streamer.send_imu(t_usec, s0, s1)
+            else:
+                streamer.defer_imu(t_usec, k)
+            streamer.send_outputs(t_usec, pwm[k])
+        if mode != "live":
+            streamer.flush_imu(*blocks)
+        writer.close()
+        out[mode] = ((tmp_path / f"{mode}.tlog").read_bytes(), listed.frames, streamer.counts)
+    assert out["held"] == out["live"]  # frame by frame to both sinks
+    assert out["held-tlog"][0] == out["live"][0]  # whole records to a lone tlog
+    frames = out["live"][1]
+    assert len(frames) == 5 * n
+    assert len({len(f) for _t, f in frames[4::5]}) == 2  # the outputs: two payload lengths
