@@ -583,6 +583,9 @@ class _ImuInputs:
     """What the IMUs read at each instant of a block, gathered as flat lists until ``flush``."""
 
     def __init__(self) -> None:
+        self._clear()
+
+    def _clear(self) -> None:
         self.n = 0
         self._sf: list[float] = []
         self._rate: list[float] = []
@@ -613,7 +616,7 @@ class _ImuInputs:
             s0 = imu0.sample_block(sf, rate, field, speed, phase, vib)
             s1 = imu1.sample_block(sf, rate, field, speed, phase, vib)
             streamer.flush_imu(s0, s1)
-        self.__init__()
+        self._clear()
 
 
 def _plausible(state: TrueState) -> bool:

@@ -144,12 +144,11 @@ class TlogWriter:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._f: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
-        self._pack = struct.Struct(">Q").pack
         self._buf = bytearray()
 
     def __call__(self, time_usec: int, buf: bytes) -> None:
         b = self._buf
-        b += self._pack(TLOG_EPOCH_USEC + time_usec)
+        b += tlog_stamp(time_usec)
         b += buf
         if len(b) >= self.FLUSH_BYTES:
             self.flush()
@@ -157,7 +156,7 @@ class TlogWriter:
     def write_batch(self, time_usec: int, bufs: list[bytes]) -> None:
         """Several messages of one instant (one timestamp packed for all)."""
         b = self._buf
-        stamp = self._pack(TLOG_EPOCH_USEC + time_usec)
+        stamp = tlog_stamp(time_usec)
         for buf in bufs:
             b += stamp
             b += buf
