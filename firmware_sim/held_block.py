@@ -170,11 +170,16 @@ class HeldBlock:
     # --- what the sinks get -----------------------------------------------------------------
     def frames(self, imu0: ImuBlock, imu1: ImuBlock) -> list[tuple[int, Frames]]:
         """(sent at, frames of that instant) for every entry, in order: for any sink."""
+        kinds = self._imu_kinds(imu0, imu1) if self._imu else []
+        return self._by_entry(kinds, self._outputs_kind())
+
+    def _by_entry(self, kinds: list, outputs: Any) -> list[tuple[int, Frames]]:
+        """``frames`` from the kinds' frames already made."""
         imu_frames: list[Frames] = [[] for _ in self._imu]
-        for rows, frames in self._imu_kinds(imu0, imu1) if self._imu else []:
+        for rows, frames in kinds:
             for r, f in zip(rows.tolist(), _rows_as_bytes(frames), strict=True):
                 imu_frames[r].append(f)
-        out_frames = _rows_as_bytes(self._outputs_kind())
+        out_frames = _rows_as_bytes(outputs)
         result = []
         for t_usec, kind, ref in self.order:
             if kind == READY:
@@ -199,7 +204,7 @@ class HeldBlock:
         )
         if not uniform or not (isinstance(outputs, np.ndarray) or not self._out):
             return b"".join(
-                stamp_one(t) + f for t, frames in self.frames(imu0, imu1) for f in frames
+                stamp_one(t) + f for t, frames in self._by_entry(kinds, outputs) for f in frames
             )
         imu_rows = out_rows = []
         if self._imu:
