@@ -39,3 +39,19 @@ def test_scorer_of_no_windows_has_the_output_width() -> None:
     empty = np.zeros((0, 25, 6), np.float32)
     assert OrtScorer(ae, 1)(empty).shape == (0, 12)
     assert OrtScorer(net, 1)(empty).shape == (0, 20)
+
+
+def test_threshold_scoring_says_how_far_it_has_come(caplog):
+    """The thresholds' scoring pass (tens of minutes on 48 h of flight) logs its progress and
+    hands each flight's scores back unchanged; nothing once every window is done."""
+    import logging
+
+    from fdid.learn.train import _Progress
+
+    step = _Progress("classifier", 10, every_s=0.0)
+    value = object()
+    with caplog.at_level(logging.INFO, logger="fdid.learn.train"):
+        assert step(value, 4) is value
+        assert step(value, 6) is value
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "classifier 4 of 10 windows (40 %)" in lines[0], lines

@@ -270,10 +270,17 @@ def thresholds_from_scorers(
     per_flight, hours = threshold_windows(normal_flights, cfg.data, cfg.data.stride)
     flights = [x for x in per_flight if len(x)]
     t0 = time.monotonic()
-    scores = [maha.score(errors(norm.apply(x[:: d.detector_every]))) for x in flights]
+    total = sum(len(x) for x in flights)
+    log.info(
+        "thresholds: scoring %d windows of %d flights (%.2f h) with the detector%s",
+        total, len(flights), hours, " and the classifier" if d.classifier_trigger else "",
+    )  # fmt: skip
+    step = _Progress("detector", total)
+    scores = [step(maha.score(errors(norm.apply(x[:: d.detector_every]))), len(x)) for x in flights]
     ev = None
     if d.classifier_trigger:
-        ev = [fault_evidence_batch(log_probs(norm.apply(x)), NONE) for x in flights]
+        step = _Progress("classifier", total)
+        ev = [step(fault_evidence_batch(log_probs(norm.apply(x)), NONE), len(x)) for x in flights]
     drops = None
     if d.classifier_trigger and d.thrust_trigger:  # raw windows, as the daemon computes it
         drop = WindowDrop(
@@ -314,6 +321,29 @@ def thresholds_from_scorers(
     n = sum(len(x) for x in flights)
     log.info("thresholds: %d validation windows scored in %.0f s", n, time.monotonic() - t0)
     return out
+
+
+class _Progress:
+    """Logs how far a long scoring pass has come, at most once a minute: hands back what it is
+    given, counting ``n`` windows done."""
+
+    def __init__(self, what: str, total: int, every_s: float = 60.0) -> None:
+        self._what, self._total, self._every = what, total, every_s
+        self._done, self._t0 = 0, time.monotonic()
+        self._last = self._t0
+
+    def __call__(self, value: Any, n: int) -> Any:
+        self._done += n
+        now = time.monotonic()
+        if now - self._last >= self._every and self._done < self._total:
+            self._last = now
+            rate = self._done / (now - self._t0)
+            log.info(
+                "thresholds: %s %d of %d windows (%.0f %%), about %.0f s left",
+                self._what, self._done, self._total, 100 * self._done / self._total,
+                (self._total - self._done) / rate,
+            )  # fmt: skip
+        return value
 
 
 def _classifier_objective(cfg: TrainConfig, teacher: Teacher | None):
