@@ -75,9 +75,13 @@ def test_without_the_base_the_members_classifiers_replace_its_own(tmp_path: Path
     base = load_bundle(BASE)
     norm = base.manifest["normalisation"]
     other = {"mean": [v - 0.2 for v in norm["mean"]], "std": [v * 1.3 for v in norm["std"]]}
-    member = load_bundle(_member(tmp_path, normalisation=other))
+    training = json.loads((BASE / MANIFEST).read_text())["training"]
+    learnt = {**training, "data": ["seed=1010"]}  # a campaign the base never saw
+    member = load_bundle(_member(tmp_path, normalisation=other, training=learnt))
     m = write_average(BASE, [member.path], tmp_path / "only", "test", include_base=False)
     assert [e["bundle"] for e in m["classifier"]["members"]] == [str(member.path)]
+    # the manifest names every campaign the bundle learnt from, the base's and the member's
+    assert m["training"]["data"] == sorted({*training["data"], "seed=1010"})
     got = load_bundle(tmp_path / "only")
     raw = np.random.default_rng(5).normal(size=(8, base.window, len(base.channels)))
     raw = raw * base.normaliser.std + base.normaliser.mean

@@ -126,6 +126,12 @@ def write_average(
         for p, f, x in zip(sources, files, loaded, strict=True)
     ]  # fmt: skip
     m["training"]["averaged"] = {"command": command, "thresholds": "the base's: choose again"}
+    # every campaign the bundle learnt from: the base's (its detector, normalisation, namer) and
+    # each member's (a member may have seen campaigns the base did not, e.g. its negatives)
+    learnt = set(m["training"].get("data", []))
+    for x in others:
+        learnt |= set(x.manifest.get("training", {}).get("data", []))
+    m["training"]["data"] = sorted(learnt)
     (out / MANIFEST).write_text(json.dumps(m, indent=1) + "\n")
     load_bundle(out)  # as the daemon will load it
     return m
