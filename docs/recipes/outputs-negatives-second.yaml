@@ -6,6 +6,7 @@
 #   fdid train --config docs/recipes/outputs-negatives-second.yaml --threads 1 \
 #     --data data/campaigns/train --val-data data/campaigns/val-normal \
 #     --negatives-data data/campaigns/train-normal --out data/checkpoints/outputs-negatives-second
+# §36 trained three members by it (--torch-seed 0, 1 and 2) and averaged them without the base's.
 torch_seed: 1
 data:
   channels: [accel, gyro, outputs]
