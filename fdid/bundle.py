@@ -29,6 +29,7 @@ from fdid.windows import Normaliser, channel_indices, command_columns, reads_hov
 MANIFEST = "manifest.json"
 FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
 DETECTOR, CLASSIFIER, NAMER = "detector.onnx", "classifier.onnx", "namer.onnx"
+FIRST_MEMBER = "classifier-first.onnx"  # an averaged classifier's first member alone
 
 
 def sha256_file(path: Path) -> str:
@@ -64,6 +65,10 @@ class Bundle:
     thrust_threshold: float | None = None  # the thrust trigger's (fdid.thrust), if any
     thrust_drop: WindowDrop | None = None  # ... and the drop of its windows
     trim_threshold: float | None = None  # the trim trigger's (fdid.trim), if any
+    # an averaged classifier's (fdid average) first member alone, and the log P(no fault) above
+    # which it decides alone (see decision_log_probabilities); None: the average always runs
+    first_member: Any = None
+    first_alone_log_none: float | None = None
 
     @property
     def trim_columns(self) -> list[int]:
@@ -131,6 +136,30 @@ class Bundle:
     def log_probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, n_classes) class log-probabilities."""
         return self.classifier.run(None, {"x": windows})[0]
+
+    def decision_log_probabilities(self, windows: np.ndarray) -> np.ndarray:
+        """(B, window, C) normalised windows → (B, n_classes) log-probabilities for the decision
+        (the daemon, ``fdid replay``, ``fdid eval``): the classifier's, except that for an
+        averaged classifier of K members the first member's alone stand in on the windows it
+        finds so surely normal that the average's fault evidence is below every trigger
+        threshold whatever the others say (their mean P(no fault) is at least its own / K), so
+        that the others run only on the few windows that could trigger. The triggers decide
+        exactly as with the average; the class probabilities a cause is named from differ only
+        on such windows, which lean to "no fault" either way."""
+        if self.first_member is None or self.first_alone_log_none is None:
+            return self.log_probabilities(windows)
+        first = self.first_member.run(None, {"x": windows})[0]
+        unsure = first[:, self._none_index] <= self.first_alone_log_none
+        if unsure.all():
+            return self.log_probabilities(windows)
+        if unsure.any():
+            first = np.array(first)
+            first[unsure] = self.log_probabilities(np.ascontiguousarray(windows[unsure]))
+        return first
+
+    @property
+    def _none_index(self) -> int:
+        return next(i for i, c in enumerate(self.classes) if c.kind == "none")
 
     def namer_log_probabilities(self, windows: np.ndarray) -> np.ndarray:
         """(B, window, C) normalised windows → (B, 4) log-probabilities of ``namer_motors``."""
@@ -270,6 +299,28 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         raise BundleError(
             f"{d}: classifier gives {p.shape[1:]} classes, manifest lists {len(classes)}"
         )
+    first_member, first_alone = None, None
+    fm = m["classifier"].get("first_member")
+    if fm is not None:
+        try:
+            first_file, k = fm["file"], int(fm["members"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise BundleError(f"{mpath}: invalid classifier.first_member ({e!r})") from None
+        if first_file not in m["files"]:
+            raise BundleError(f"{mpath}: the first member's file {first_file} has no sha256")
+        first_member = _session(d / first_file, threads, batch)
+        try:
+            p1 = first_member.run(None, {"x": probe})[0]
+        except Exception as ex:
+            raise BundleError(f"{d}: the first member does not accept the windows: {ex}") from None
+        if p1.shape != p.shape:
+            raise BundleError(
+                f"{d}: the first member gives {p1.shape[1:]} classes, the classifier {p.shape[1:]}"
+            )
+        lows = [t for t in (fault_threshold, slow_threshold) if t is not None]
+        if decision.thrust_trigger:
+            lows.append(decision.thrust_evidence)
+        first_alone = first_alone_log_none(k, min(lows)) if lows else None
     namer = None
     if namer_file is not None:
         partial_motors = {c.motors for c in classes if c.kind == "partial"}
@@ -310,12 +361,25 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         thrust_threshold,
         thrust_drop,
         trim_threshold,
+        first_member,
+        first_alone,
     )
     try:
         bundle.decider()
     except ValueError as e:
         raise BundleError(f"{mpath}: decision settings: {e}") from None
     return bundle
+
+
+def first_alone_log_none(members: int, evidence: float, margin: float = 1e-3) -> float | None:
+    """The log P(no fault) above which an average of ``members`` classifiers has fault evidence
+    below ``evidence`` whatever the others give: its mean P(no fault) is at least the first's
+    P / K, so evidence < log(K / P - 1), and that is at most ``evidence`` - ``margin`` for
+    P >= K / (1 + exp(evidence - margin)). None where no P <= 1 is so sure (a low threshold)."""
+    t = evidence - margin
+    if members < 1 or t <= np.log(max(members - 1, 1e-300)):
+        return None
+    return float(np.log(members) - np.logaddexp(0.0, t))
 
 
 def _check_calibration(m: dict[str, Any], mpath: Path) -> None:

@@ -280,7 +280,7 @@ class Pipeline:
         def classify() -> np.ndarray:  # at most one classifier run per window
             if not memo:
                 self.stats["classified"] += 1
-                memo.append(b.log_probabilities(x)[0])
+                memo.append(b.decision_log_probabilities(x)[0])
             return memo[0]
 
         commands = None  # the rows this window added, for the trim trigger (fdid.trim)

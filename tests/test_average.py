@@ -12,7 +12,8 @@ import pytest
 
 pytest.importorskip("onnx")
 
-from fdid.bundle import MANIFEST, load_bundle
+from fdid.bundle import FIRST_MEMBER, MANIFEST, first_alone_log_none, load_bundle
+from fdid.decision import fault_evidence_batch
 from fdid.errors import BundleError
 from fdid.learn.average import write_average
 
@@ -90,3 +91,75 @@ def test_without_the_base_the_members_classifiers_replace_its_own(tmp_path: Path
     assert got.manifest["normalisation"] == base.manifest["normalisation"]
     with pytest.raises(BundleError, match="needs a member"):
         write_average(BASE, [], tmp_path / "none", "test", include_base=False)
+
+
+def test_first_alone_bound_holds_whatever_the_others_say():
+    """Where the first member's P(no fault) is above the bound, no other members' probabilities
+    lift the average's fault evidence to the threshold."""
+    rng = np.random.default_rng(11)
+    for k in (2, 3, 5):
+        for t in (0.8, 1.62, 3.56, 10.0):
+            bound = first_alone_log_none(k, t)
+            if t <= np.log(k - 1):
+                assert bound is None
+                continue
+            p0 = np.exp(bound) + (1 - np.exp(bound)) * rng.uniform(1e-6, 1, 2000)
+            others = rng.uniform(0, 1, (2000, k - 1)) ** 8  # mostly sure of a fault
+            p_none = (p0 + others.sum(axis=1)) / k
+            assert (np.log1p(-p_none) - np.log(p_none) < t).all()
+    assert first_alone_log_none(3, 0.5) is None  # log 2 or lower: no P is sure enough
+
+
+def test_the_cascade_decides_as_the_average_and_runs_it_only_where_it_could_trigger(
+    tmp_path: Path,
+):
+    """An average of two: the first member alone decides the windows it is sure are normal; on
+    every window the fault evidence is on the same side of both trigger thresholds as the full
+    average's, and equal to it wherever the full average ran."""
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    base = load_bundle(BASE)
+    norm = base.manifest["normalisation"]
+    other = {"mean": [v + 0.3 for v in norm["mean"]], "std": [v * 1.7 for v in norm["std"]]}
+    member = _member(tmp_path, normalisation=other)
+    m = write_average(BASE, [member], tmp_path / "avg", "test")
+    assert m["classifier"]["first_member"] == {"file": FIRST_MEMBER, "members": 2}
+    m["classifier"]["fault_threshold"], m["classifier"]["slow_threshold"] = 2.0, 1.0
+    (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
+    avg = load_bundle(tmp_path / "avg")
+    assert avg.first_alone_log_none == pytest.approx(first_alone_log_none(2, 1.0))
+    rng = np.random.default_rng(3)
+    x = (rng.normal(size=(256, base.window, len(base.channels))) * 4).astype(np.float32)
+    full = avg.log_probabilities(x)
+    got = avg.decision_log_probabilities(x)
+    first = avg.first_member.run(None, {"x": x})[0]
+    alone = first[:, avg._none_index] > avg.first_alone_log_none
+    assert 10 < alone.sum() < len(x) - 10  # both kinds of window are here
+    assert np.array_equal(got[alone], first[alone])
+    assert np.array_equal(got[~alone], full[~alone])
+    e_full = fault_evidence_batch(full, avg._none_index)
+    e_got = fault_evidence_batch(got, avg._none_index)
+    for t in (2.0, 1.0):
+        assert np.array_equal(e_full > t, e_got > t)
+    # one window at a time, as the daemon runs it
+    for i in np.flatnonzero(alone)[:3].tolist() + np.flatnonzero(~alone)[:3].tolist():
+        assert np.allclose(avg.decision_log_probabilities(x[i : i + 1])[0], got[i], atol=1e-5)
+
+
+def test_an_average_of_one_has_no_first_member(tmp_path: Path):
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    m = write_average(BASE, [_member(tmp_path)], tmp_path / "one", "test", include_base=False)
+    assert "first_member" not in m["classifier"]
+    assert not (tmp_path / "one" / FIRST_MEMBER).exists()
+    assert load_bundle(tmp_path / "one").first_member is None
+
+
+def test_a_first_member_without_its_checksum_is_refused(tmp_path: Path):
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    m = write_average(BASE, [_member(tmp_path)], tmp_path / "avg", "test")
+    del m["files"][FIRST_MEMBER]
+    (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(BundleError, match="first member's file"):
+        load_bundle(tmp_path / "avg")

@@ -102,9 +102,13 @@ def replay(
         for b in bundles:
             b.detector = _Recorded(b.detector)
             b.classifier = _Recorded(b.classifier)
+            if b.first_member is not None:
+                b.first_member = _Recorded(b.first_member)
         _replay(loaded, tlog, False, work)
         for b in bundles:
             b.detector.playing = b.classifier.playing = 0
+            if b.first_member is not None:
+                b.first_member.playing = 0
         out = _replay(loaded, tlog, paced, work)
         out["mode"] += ", models' outputs played back"
         return out

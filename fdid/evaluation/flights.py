@@ -90,7 +90,7 @@ def evaluate_flight(
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     xn = bundle.normaliser.apply(x)
     if networks is None:
-        networks = network_outputs(bundle, xn)
+        networks = network_outputs(bundle, xn, decision=True)
     errors, logp = networks
     scores = bundle.scorer.score(errors) if len(errors) else np.zeros(0)
     detection = detection_score(bundle, scores, logp)
@@ -189,14 +189,18 @@ def evaluate_flight(
 
 
 def network_outputs(
-    bundle: Bundle, xn: np.ndarray, batch: int = 2048
+    bundle: Bundle, xn: np.ndarray, batch: int = 2048, decision: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, window, C) normalised windows → the detector's (N, D) error vectors and the
     classifier's (N, K) log-probabilities, ``batch`` windows at a time (ONNX Runtime's memory
-    arena grows with the batch: 256 halves fdid calibrate's peak RSS, at the same speed)."""
+    arena grows with the batch: 256 halves fdid calibrate's peak RSS, at the same speed).
+    ``decision``: the log-probabilities the daemon decides with
+    (:meth:`Bundle.decision_log_probabilities`), not the classifier's everywhere (what
+    thresholds are chosen from)."""
     d = len(bundle.scorer.mean_) if bundle.scorer.mean_ is not None else 0
+    classify = bundle.decision_log_probabilities if decision else bundle.log_probabilities
     errors = [bundle.errors(xn[i : i + batch]) for i in range(0, len(xn), batch)]
-    logp = [bundle.log_probabilities(xn[i : i + batch]) for i in range(0, len(xn), batch)]
+    logp = [classify(xn[i : i + batch]) for i in range(0, len(xn), batch)]
     return (
         np.concatenate(errors) if errors else np.zeros((0, d), np.float32),
         np.concatenate(logp) if logp else np.zeros((0, len(bundle.classes)), np.float32),

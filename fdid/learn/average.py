@@ -14,6 +14,11 @@ bundle's normalisation; the identity when they are the same). Everything else (d
 Mahalanobis model, namer, gate) is the base bundle's. The thresholds were placed for the base's
 classifier alone, so they must be chosen again (``fdid train --thresholds-only OUT``) and the
 gate after them (``fdid gate``); the command says so.
+
+The first member alone is written beside it (``classifier-first.onnx``): where it is sure
+enough of "no fault" that the average could not reach a trigger threshold, the daemon runs it
+alone (:meth:`fdid.bundle.Bundle.decision_log_probabilities`), so an average of K costs about
+one network on most windows.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from fdid.bundle import MANIFEST, load_bundle, sha256_file
+from fdid.bundle import FIRST_MEMBER, MANIFEST, load_bundle, sha256_file
 from fdid.errors import BundleError
 
 INPUT_KEYS = ("channels", "rate_hz", "window", "stride")
@@ -114,12 +119,20 @@ def write_average(
     loaded = ([b] if include_base else []) + others
     files = [x.path / x.manifest["classifier"]["file"] for x in loaded]
     affines = [_affine(bm["normalisation"], x.manifest["normalisation"]) for x in loaded]
-    model = average_graph([onnx.load(str(f)) for f in files], affines)
+    graphs = [onnx.load(str(f)) for f in files]
+    model = average_graph(graphs, affines)
     m = json.loads(json.dumps(bm))
     shutil.copytree(b.path, out, dirs_exist_ok=True)
     cfile = out / m["classifier"]["file"]
     onnx.save(model, str(cfile))
     m["files"][m["classifier"]["file"]] = sha256_file(cfile)
+    m["files"].pop(FIRST_MEMBER, None)  # the base's own, were it an average
+    m["classifier"].pop("first_member", None)
+    (out / FIRST_MEMBER).unlink(missing_ok=True)
+    if len(graphs) > 1:  # the first member alone: the daemon runs the rest only where it must
+        onnx.save(average_graph(graphs[:1], affines[:1]), str(out / FIRST_MEMBER))
+        m["files"][FIRST_MEMBER] = sha256_file(out / FIRST_MEMBER)
+        m["classifier"]["first_member"] = {"file": FIRST_MEMBER, "members": len(graphs)}
     m["classifier"]["members"] = [
         {"bundle": str(p), "sha256": sha256_file(f),
          "training": x.manifest.get("training", {}).get("command")}
