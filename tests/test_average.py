@@ -163,3 +163,36 @@ def test_a_first_member_without_its_checksum_is_refused(tmp_path: Path):
     (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
     with pytest.raises(BundleError, match="first member's file"):
         load_bundle(tmp_path / "avg")
+
+
+def test_bounded_evidence_is_exact_above_its_floor_and_an_upper_bound_below(tmp_path: Path):
+    """``fdid train --thresholds-only`` on an average scores its first member alone where the
+    average's evidence is surely under the floor: there the value is an upper bound still under
+    it, elsewhere the average's own."""
+    pytest.importorskip("torch")
+    from fdid.learn.infer import BoundedEvidence, OrtScorer
+
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    norm = json.loads((BASE / MANIFEST).read_text())["normalisation"]
+    other = {"mean": [v + 0.3 for v in norm["mean"]], "std": [v * 1.7 for v in norm["std"]]}
+    write_average(BASE, [_member(tmp_path, normalisation=other)], tmp_path / "avg", "test")
+    avg = load_bundle(tmp_path / "avg")
+    n = len(avg.classes)
+    first = OrtScorer.from_file(tmp_path / "avg" / FIRST_MEMBER, n, 1)
+    whole = OrtScorer.from_file(tmp_path / "avg" / "classifier.onnx", n, 1)
+    floor = 1.0
+    bounded = BoundedEvidence(first, whole, 2, floor, avg._none_index)
+    x = (np.random.default_rng(4).normal(size=(300, avg.window, len(avg.channels))) * 4).astype(
+        np.float32
+    )
+    exact = fault_evidence_batch(whole(x), avg._none_index)
+    got = bounded(x)
+    ran = np.isclose(got, exact, atol=1e-5)
+    assert 10 < bounded.exact < len(x) - 10  # both kinds of window are here
+    assert (got >= exact - 1e-5).all()  # an upper bound everywhere
+    assert (got[~ran] < floor).all()  # ... and under the floor where it is not the average's
+    assert np.array_equal(exact > floor, got > floor)
+    assert got.max() == pytest.approx(exact.max(), abs=1e-5)
+    with pytest.raises(ValueError, match="no bound"):
+        BoundedEvidence(first, whole, 3, 0.5, avg._none_index)

@@ -486,6 +486,42 @@ def test_thresholds_only_from_a_bundle_adds_the_thrust_trigger_with_the_same_net
     assert main([*base, "--val-data", str(more), "--out", str(tmp_path / "y"), *again]) == 2
 
 
+def test_thresholds_only_on_an_average_bounds_the_evidence_and_chooses_the_same_thresholds(
+    tiny_campaign: Path, tiny_outputs_bundle: Path, tmp_path: Path, caplog
+) -> None:
+    """An average with its first member alone: the thresholds chosen again with the first
+    member's bound standing in where the evidence is surely low are those of the whole average
+    scored everywhere (the same bundle without its first member)."""
+    pytest.importorskip("onnx")
+    import logging
+
+    from fdid.bundle import FIRST_MEMBER
+    from fdid.learn.average import write_average
+
+    member = tmp_path / "member"
+    shutil.copytree(tiny_outputs_bundle, member)
+    m = json.loads((member / "manifest.json").read_text())
+    m["normalisation"]["std"] = [v * 1.5 for v in m["normalisation"]["std"]]
+    (member / "manifest.json").write_text(json.dumps(m))
+    avg, whole = tmp_path / "avg", tmp_path / "whole"
+    write_average(tiny_outputs_bundle, [member], avg, "test")
+    shutil.copytree(avg, whole)
+    w = json.loads((whole / "manifest.json").read_text())
+    del w["classifier"]["first_member"], w["files"][FIRST_MEMBER]
+    (whole / "manifest.json").write_text(json.dumps(w))
+    recipe = str(tiny_outputs_bundle.parent / "recipe.yaml")
+    base = ["train", "--data", str(tiny_campaign), "--workers", "1", "--config", recipe]
+    got = {}
+    for name, src in (("bounded", avg), ("whole", whole)):
+        with caplog.at_level(logging.INFO, logger="fdid.learn.rebundle"):
+            out = tmp_path / f"{name}-r"
+            assert main([*base, "--out", str(out), "--thresholds-only", str(src)]) == 0
+        got[name] = json.loads((out / "manifest.json").read_text())["classifier"]
+    assert "its first member alone on the rest" in caplog.text  # the bound decided
+    for key in ("fault_threshold", "slow_threshold"):
+        assert got["bounded"][key] == pytest.approx(got["whole"][key], abs=1e-5)
+
+
 def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(
     tiny_campaign: Path, tiny_outputs_bundle: Path, tmp_path: Path
 ) -> None:

@@ -72,3 +72,36 @@ class OrtScorer:
 
     def _run(self, x: np.ndarray) -> np.ndarray:
         return self._session.run(None, {"x": x})[0]
+
+
+class BoundedEvidence:
+    """An averaged classifier's fault evidence (K members) for choosing thresholds above
+    ``floor``, at about one member's cost: (N, window, C) normalised windows → (N,) evidence,
+    exact wherever it could be above ``floor``; elsewhere an upper bound below ``floor``, from
+    the first member alone (the average's P(no fault) is at least its P / K, so the evidence is
+    at most log(K / P - 1)). The highest evidence of a set of windows, and so an empirical
+    threshold with no alarm allowed, is then exact when it is above ``floor``."""
+
+    def __init__(
+        self, first: OrtScorer, average: OrtScorer, members: int, floor: float, none: int
+    ) -> None:
+        from fdid.bundle import first_alone_log_none
+
+        bound = first_alone_log_none(members, floor)
+        if bound is None:
+            raise ValueError(f"no bound below {floor} for an average of {members}")
+        self.floor, self._bound, self._k, self._none = floor, bound, members, none
+        self._first, self._average = first, average
+        self.exact = 0  # windows the average ran on
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        from fdid.decision import fault_evidence_batch
+
+        lp0 = np.asarray(self._first(x), np.float64)
+        sure = lp0[:, self._none] > self._bound
+        ev = np.empty(len(x))
+        ev[sure] = np.log(self._k * np.exp(-lp0[sure, self._none]) - 1.0)
+        if not sure.all():
+            ev[~sure] = fault_evidence_batch(self._average(x[~sure]), self._none)
+        self.exact += int((~sure).sum())
+        return ev

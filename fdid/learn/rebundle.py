@@ -15,15 +15,18 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from fdid.bundle import MANIFEST, load_bundle, write_derived_bundle
 from fdid.dataset import FlightData, split_flights
 from fdid.errors import ConfigError, DataError
 from fdid.learn.config import TrainConfig
-from fdid.learn.infer import OrtScorer
-from fdid.learn.train import thresholds_from_scorers
+from fdid.learn.infer import BoundedEvidence, OrtScorer
+from fdid.learn.train import NONE, thresholds_from_scorers
 
 log = logging.getLogger(__name__)
 TRIGGERS = ("fault_threshold", "slow_threshold", "thrust_threshold", "trim_threshold")
@@ -84,9 +87,24 @@ def rethreshold_bundle(
     errors = OrtScorer.from_file(src / d["file"], len(d["mahalanobis_mean"]), cfg.threads)
     c = b.manifest["classifier"]
     log_probs = OrtScorer.from_file(src / c["file"], len(b.classes), cfg.threads)
+    normal = val_f + list(threshold_only)
+    bounded = _bounded_evidence(b, log_probs, cfg)
     t = thresholds_from_scorers(
-        errors, log_probs, b.scorer, b.normaliser, val_f + list(threshold_only), cfg, trim_only
+        errors, log_probs, b.scorer, b.normaliser, normal, cfg, trim_only, evidence=bounded
     )
+    if bounded is not None:
+        if _bound_decided(t, bounded.floor):
+            log.info(
+                "thresholds: the average ran on %d windows, its first member alone on the rest "
+                "(their evidence bounded below %.3f, under every threshold chosen)",
+                bounded.exact,
+                bounded.floor,
+            )
+        else:
+            log.info("thresholds: a threshold came near the bound: scoring with the whole average")
+            t = thresholds_from_scorers(
+                errors, log_probs, b.scorer, b.normaliser, normal, cfg, trim_only
+            )
     before = {"threshold": b.threshold, **{k: c.get(k) for k in TRIGGERS}}
     m["decision"] = dict(cfg.decision.__dict__)
     m["detector"]["threshold"], m["detector"]["threshold_choice"] = (
@@ -111,6 +129,35 @@ def rethreshold_bundle(
     after = {k: t[k] for k in before}
     log.info("thresholds before %s, now %s", _fmt(before), _fmt(after))
     return m
+
+
+def _bounded_evidence(b: Any, log_probs: OrtScorer, cfg: TrainConfig) -> BoundedEvidence | None:
+    """For an averaged classifier with its first member alone (``fdid average``), its fault
+    evidence bounded where it is under P(no fault) 0.9 of the first member, when the thresholds
+    are ones that bound leaves exact: the empirical rule and no thrust trigger (which counts
+    windows of evidence above its own level); None: score with the whole average."""
+    fm = b.manifest["classifier"].get("first_member")
+    d = cfg.decision
+    exact_rule = d.threshold_rule == "empirical" and not d.thrust_trigger
+    if fm is None or not exact_rule or not d.classifier_trigger:
+        return None
+    k = int(fm["members"])
+    floor = float(np.log(k / 0.9 - 1.0))
+    first = OrtScorer.from_file(b.path / fm["file"], len(b.classes), cfg.threads)
+    return BoundedEvidence(first, log_probs, k, floor, NONE)
+
+
+def _bound_decided(t: dict[str, Any], floor: float) -> bool:
+    """Whether the classifier's thresholds in ``t`` are what the whole average would give: each
+    the highest debounced evidence of the normal flights (no alarm allowed) and above ``floor``."""
+    for key in ("fault_threshold", "slow_threshold"):
+        c = t.get(f"{key}_choice")
+        if c is None:
+            continue
+        allowed = math.floor(c["target_per_hour"] * c["normal_hours"])
+        if allowed != 0 or not c["threshold"] > floor + 1e-6:
+            return False
+    return True
 
 
 def _fmt(t: dict[str, Any]) -> str:

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -263,9 +264,12 @@ def thresholds_from_scorers(
     normal_flights: list[FlightData],
     cfg: TrainConfig,
     trim_flights: list[FlightData] | None = None,
+    evidence: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """:func:`choose_thresholds` with the networks already as scorers (a checkpoint's, or an
-    exported bundle's files: ``fdid train --thresholds-only BUNDLE``)."""
+    exported bundle's files: ``fdid train --thresholds-only BUNDLE``); ``evidence``: normalised
+    windows → the classifier's fault evidence, in place of ``log_probs``' (an averaged
+    classifier's bounded evidence, :class:`~fdid.learn.infer.BoundedEvidence`)."""
     d = cfg.decision
     per_flight, hours = threshold_windows(normal_flights, cfg.data, cfg.data.stride)
     flights = [x for x in per_flight if len(x)]
@@ -280,7 +284,9 @@ def thresholds_from_scorers(
     ev = None
     if d.classifier_trigger:
         step = _Progress("classifier", total)
-        ev = [step(fault_evidence_batch(log_probs(norm.apply(x)), NONE), len(x)) for x in flights]
+        if evidence is None:
+            evidence = lambda xn: fault_evidence_batch(log_probs(xn), NONE)  # noqa: E731
+        ev = [step(evidence(norm.apply(x)), len(x)) for x in flights]
     drops = None
     if d.classifier_trigger and d.thrust_trigger:  # raw windows, as the daemon computes it
         drop = WindowDrop(
