@@ -74,12 +74,29 @@ models: setup
 	$(BIN)/fdid export --checkpoint data/checkpoints/default --out models
 	$(BIN)/fdid gate --models models --data $(CAMPAIGNS)/train --data $(CAMPAIGNS)/train-partial \
 		--data $(CAMPAIGNS)/val-normal
+	$(BIN)/firmware-sim campaign --flights 300 --seed 1010 --duration 120 --kinds none \
+		--missions aggressive,velocity --out $(CAMPAIGNS)/train-normal
 	$(BIN)/fdid train --config docs/recipes/outputs.yaml --data $(CAMPAIGNS)/train \
 		--val-data $(CAMPAIGNS)/val-normal --threshold-data $(CAMPAIGNS)/val-normal-b \
 		--trim-threshold-data $(CAMPAIGNS)/val-normal-trim \
 		--namer-data $(CAMPAIGNS)/train-partial --namer-data $(CAMPAIGNS)/train-b \
 		--out data/checkpoints/outputs
-	$(BIN)/fdid export --checkpoint data/checkpoints/outputs --out models/outputs
+	$(BIN)/fdid export --checkpoint data/checkpoints/outputs --out data/members/outputs
+	# three more classifiers with the hard normal flight of train-normal as negatives, averaged
+	# with the first (docs/learning_experiments.md §37); the thresholds chosen again on 48.4 h
+	for s in 0 1 2; do \
+		$(BIN)/fdid train --config docs/recipes/outputs-negatives-second.yaml --threads 1 --torch-seed $$s \
+			--data $(CAMPAIGNS)/train --val-data $(CAMPAIGNS)/val-normal \
+			--negatives-data $(CAMPAIGNS)/train-normal --out data/checkpoints/neg-m$$s && \
+		$(BIN)/fdid export --checkpoint data/checkpoints/neg-m$$s --out data/members/neg-m$$s \
+		|| exit 1; \
+	done
+	$(BIN)/fdid average --models data/members/outputs --member data/members/neg-m0 \
+		--member data/members/neg-m1 --member data/members/neg-m2 --out data/members/average
+	$(BIN)/fdid train --config docs/recipes/outputs.yaml --data $(CAMPAIGNS)/train \
+		--val-data $(CAMPAIGNS)/val-normal --threshold-data $(CAMPAIGNS)/val-normal-b \
+		--threshold-data $(CAMPAIGNS)/val-normal-trim --thresholds-only data/members/average \
+		--out models/outputs
 	$(BIN)/fdid gate --models models/outputs --data $(CAMPAIGNS)/train \
 		--data $(CAMPAIGNS)/train-partial --data $(CAMPAIGNS)/val-normal
 
