@@ -520,6 +520,8 @@ def test_thresholds_only_on_an_average_bounds_the_evidence_and_chooses_the_same_
     assert "its first member alone on the rest" in caplog.text  # the bound decided
     for key in ("fault_threshold", "slow_threshold"):
         assert got["bounded"][key] == pytest.approx(got["whole"][key], abs=1e-5)
+        assert got["bounded"][f"{key}_choice"]["evidence_bounded_below"] > 0
+        assert "evidence_bounded_below" not in got["whole"][f"{key}_choice"]
 
 
 def test_outputs_relative_trains_a_bundle_blind_to_the_vehicles_hover_level(

@@ -94,6 +94,9 @@ def rethreshold_bundle(
     )
     if bounded is not None:
         if _bound_decided(t, bounded.floor):
+            for key in ("fault_threshold", "slow_threshold"):  # its tail fit saw the bounds
+                if t.get(f"{key}_choice") is not None:
+                    t[f"{key}_choice"]["evidence_bounded_below"] = bounded.floor
             log.info(
                 "thresholds: the average ran on %d windows, its first member alone on the rest "
                 "(their evidence bounded below %.3f, under every threshold chosen)",
