@@ -196,3 +196,25 @@ def test_bounded_evidence_is_exact_above_its_floor_and_an_upper_bound_below(tmp_
     assert got.max() == pytest.approx(exact.max(), abs=1e-5)
     with pytest.raises(ValueError, match="no bound"):
         BoundedEvidence(first, whole, 3, 0.5, avg._none_index)
+
+
+def test_the_cascade_count_finds_no_trigger_that_differs(tmp_path: Path, tiny_campaign: Path):
+    """``python -m fdid.bench.cascade`` on recorded flights: the daemon's way and the whole
+    average decide every trigger alike; a bundle that is not such an average is refused."""
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    from fdid.bench.cascade import count, main
+
+    m = write_average(BASE, [_member(tmp_path)], tmp_path / "avg", "test")
+    m["classifier"]["fault_threshold"], m["classifier"]["slow_threshold"] = 2.0, 1.0
+    (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
+    c = count(tmp_path / "avg", tiny_campaign, 4)
+    assert c["flights"] == 4 and c["windows"] > 100
+    assert c["mismatches"] == 0
+    assert 0 <= c["whole"] < c["windows"]
+    assert (
+        main(["--models", str(tmp_path / "avg"), "--data", str(tiny_campaign), "--flights", "2"])
+        == 0
+    )
+    with pytest.raises(SystemExit, match="not an average"):
+        count(BASE.parent, tiny_campaign, 1)
