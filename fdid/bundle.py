@@ -10,6 +10,7 @@ import json
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -149,7 +150,7 @@ class Bundle:
         if self.first_member is None or self.first_alone_log_none is None:
             return self.log_probabilities(windows)
         first = self.first_member.run(None, {"x": windows})[0]
-        unsure = first[:, self._none_index] <= self.first_alone_log_none
+        unsure = first[:, self.none_index] <= self.first_alone_log_none
         if unsure.all():
             return self.log_probabilities(windows)
         if unsure.any():
@@ -157,8 +158,9 @@ class Bundle:
             first[unsure] = self.log_probabilities(np.ascontiguousarray(windows[unsure]))
         return first
 
-    @property
-    def _none_index(self) -> int:
+    @cached_property
+    def none_index(self) -> int:
+        """The "no fault" class's index (found once: the daemon asks on every window)."""
         return next(i for i, c in enumerate(self.classes) if c.kind == "none")
 
     def namer_log_probabilities(self, windows: np.ndarray) -> np.ndarray:

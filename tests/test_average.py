@@ -133,12 +133,12 @@ def test_the_cascade_decides_as_the_average_and_runs_it_only_where_it_could_trig
     full = avg.log_probabilities(x)
     got = avg.decision_log_probabilities(x)
     first = avg.first_member.run(None, {"x": x})[0]
-    alone = first[:, avg._none_index] > avg.first_alone_log_none
+    alone = first[:, avg.none_index] > avg.first_alone_log_none
     assert 10 < alone.sum() < len(x) - 10  # both kinds of window are here
     assert np.array_equal(got[alone], first[alone])
     assert np.array_equal(got[~alone], full[~alone])
-    e_full = fault_evidence_batch(full, avg._none_index)
-    e_got = fault_evidence_batch(got, avg._none_index)
+    e_full = fault_evidence_batch(full, avg.none_index)
+    e_got = fault_evidence_batch(got, avg.none_index)
     for t in (2.0, 1.0):
         assert np.array_equal(e_full > t, e_got > t)
     # one window at a time, as the daemon runs it
@@ -182,11 +182,11 @@ def test_bounded_evidence_is_exact_above_its_floor_and_an_upper_bound_below(tmp_
     first = OrtScorer.from_file(tmp_path / "avg" / FIRST_MEMBER, n, 1)
     whole = OrtScorer.from_file(tmp_path / "avg" / "classifier.onnx", n, 1)
     floor = 1.0
-    bounded = BoundedEvidence(first, whole, 2, floor, avg._none_index)
+    bounded = BoundedEvidence(first, whole, 2, floor, avg.none_index)
     x = (np.random.default_rng(4).normal(size=(300, avg.window, len(avg.channels))) * 4).astype(
         np.float32
     )
-    exact = fault_evidence_batch(whole(x), avg._none_index)
+    exact = fault_evidence_batch(whole(x), avg.none_index)
     got = bounded(x)
     ran = np.isclose(got, exact, atol=1e-5)
     assert 10 < bounded.exact < len(x) - 10  # both kinds of window are here
@@ -195,7 +195,7 @@ def test_bounded_evidence_is_exact_above_its_floor_and_an_upper_bound_below(tmp_
     assert np.array_equal(exact > floor, got > floor)
     assert got.max() == pytest.approx(exact.max(), abs=1e-5)
     with pytest.raises(ValueError, match="no bound"):
-        BoundedEvidence(first, whole, 3, 0.5, avg._none_index)
+        BoundedEvidence(first, whole, 3, 0.5, avg.none_index)
 
 
 def test_the_cascade_count_finds_no_trigger_that_differs(tmp_path: Path, tiny_campaign: Path):

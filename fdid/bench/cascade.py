@@ -28,7 +28,7 @@ def count(models: Path, data: Path, flights: int | None) -> dict[str, float]:
     if b.first_member is None or b.first_alone_log_none is None:
         raise SystemExit(f"{models}: not an average whose first member can decide alone")
     runs = load_campaign(data, rate_hz=b.rate_hz, progress=False)[:flights]
-    none, lows = b._none_index, [t for t in (b.fault_threshold, b.slow_threshold) if t]
+    none, lows = b.none_index, [t for t in (b.fault_threshold, b.slow_threshold) if t]
     out = {"flights": len(runs), "windows": 0, "whole": 0, "mismatches": 0, "cpu_whole_s": 0.0,
            "cpu_decision_s": 0.0}  # fmt: skip
     for f in runs:
