@@ -31,6 +31,7 @@ MANIFEST = "manifest.json"
 FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
 DETECTOR, CLASSIFIER, NAMER = "detector.onnx", "classifier.onnx", "namer.onnx"
 FIRST_MEMBER = "classifier-first.onnx"  # an averaged classifier's first member alone
+REST_MEMBERS = "classifier-rest.onnx"  # ... and the rest of the average, fed the first's output
 
 
 def sha256_file(path: Path) -> str:
@@ -70,6 +71,10 @@ class Bundle:
     # which it decides alone (see decision_log_probabilities); None: the average always runs
     first_member: Any = None
     first_alone_log_none: float | None = None
+    # the rest of the average (inputs x and the first member's log-probabilities, named
+    # rest_first_input); None: where the first is unsure the whole average runs
+    rest_members: Any = None
+    rest_first_input: str | None = None
 
     @property
     def trim_columns(self) -> list[int]:
@@ -151,12 +156,24 @@ class Bundle:
             return self.log_probabilities(windows)
         first = self.first_member.run(None, {"x": windows})[0]
         unsure = first[:, self.none_index] <= self.first_alone_log_none
+        if not unsure.any():
+            return first
+        if self.rest_members is not None:  # the rest, fed the first's output: the average's
+            if unsure.all():
+                return self._rest(windows, first)
+            first = np.array(first)
+            first[unsure] = self._rest(np.ascontiguousarray(windows[unsure]), first[unsure])
+            return first
         if unsure.all():
             return self.log_probabilities(windows)
-        if unsure.any():
-            first = np.array(first)
-            first[unsure] = self.log_probabilities(np.ascontiguousarray(windows[unsure]))
+        first = np.array(first)
+        first[unsure] = self.log_probabilities(np.ascontiguousarray(windows[unsure]))
         return first
+
+    def _rest(self, windows: np.ndarray, first: np.ndarray) -> np.ndarray:
+        """The average's log-probabilities from the windows and its first member's."""
+        feeds = {"x": windows, self.rest_first_input: np.ascontiguousarray(first, np.float32)}
+        return self.rest_members.run(None, feeds)[0]
 
     @cached_property
     def none_index(self) -> int:
@@ -301,7 +318,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         raise BundleError(
             f"{d}: classifier gives {p.shape[1:]} classes, manifest lists {len(classes)}"
         )
-    first_member, first_alone = None, None
+    first_member, first_alone, rest_members, rest_first_input = None, None, None, None
     fm = m["classifier"].get("first_member")
     if fm is not None:
         try:
@@ -323,6 +340,7 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         if decision.thrust_trigger:
             lows.append(decision.thrust_evidence)
         first_alone = first_alone_log_none(k, min(lows)) if lows else None
+        rest_members, rest_first_input = _rest_members(fm, m, d, threads, batch, probe, p1, p)
     namer = None
     if namer_file is not None:
         partial_motors = {c.motors for c in classes if c.kind == "partial"}
@@ -365,12 +383,48 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         trim_threshold,
         first_member,
         first_alone,
+        rest_members,
+        rest_first_input,
     )
     try:
         bundle.decider()
     except ValueError as e:
         raise BundleError(f"{mpath}: decision settings: {e}") from None
     return bundle
+
+
+def _rest_members(
+    fm: dict[str, Any],
+    m: dict[str, Any],
+    d: Path,
+    threads: int,
+    batch: int | None,
+    probe: np.ndarray,
+    p_first: np.ndarray,
+    p_whole: np.ndarray,
+) -> tuple[Any, str | None]:
+    """The session of ``classifier.first_member.rest`` and the name of its first-member input,
+    checked to give the whole average's output on the probe; (None, None) where there is none."""
+    rest, mpath = fm.get("rest"), d / MANIFEST
+    if rest is None:
+        return None, None
+    try:
+        rest_file, first_input = str(rest["file"]), str(rest["first_input"])
+    except (KeyError, TypeError) as e:
+        raise BundleError(f"{mpath}: invalid classifier.first_member.rest ({e!r})") from None
+    if rest_file not in m["files"]:
+        raise BundleError(f"{mpath}: the rest of the average's file {rest_file} has no sha256")
+    session = _session(d / rest_file, threads, batch)
+    try:
+        got = session.run(None, {"x": probe, first_input: p_first})[0]
+    except Exception as ex:
+        raise BundleError(
+            f"{d}: the rest of the average does not take the windows and the first member's "
+            f"output {first_input!r}: {ex}"
+        ) from None
+    if got.shape != p_whole.shape or not np.allclose(got, p_whole, rtol=0, atol=1e-5):
+        raise BundleError(f"{d}: the rest of the average, fed the first member, is not the average")
+    return session, first_input
 
 
 def first_alone_log_none(members: int, evidence: float, margin: float = 1e-3) -> float | None:

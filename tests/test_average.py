@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("onnx")
 
-from fdid.bundle import FIRST_MEMBER, MANIFEST, first_alone_log_none, load_bundle
+from fdid.bundle import FIRST_MEMBER, MANIFEST, REST_MEMBERS, first_alone_log_none, load_bundle
 from fdid.decision import fault_evidence_batch
 from fdid.errors import BundleError
 from fdid.learn.average import write_average
@@ -123,10 +123,15 @@ def test_the_cascade_decides_as_the_average_and_runs_it_only_where_it_could_trig
     other = {"mean": [v + 0.3 for v in norm["mean"]], "std": [v * 1.7 for v in norm["std"]]}
     member = _member(tmp_path, normalisation=other)
     m = write_average(BASE, [member], tmp_path / "avg", "test")
-    assert m["classifier"]["first_member"] == {"file": FIRST_MEMBER, "members": 2}
+    assert m["classifier"]["first_member"] == {
+        "file": FIRST_MEMBER,
+        "members": 2,
+        "rest": {"file": REST_MEMBERS, "first_input": "m0_log_probabilities"},
+    }
     m["classifier"]["fault_threshold"], m["classifier"]["slow_threshold"] = 2.0, 1.0
     (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
     avg = load_bundle(tmp_path / "avg")
+    assert avg.rest_members is not None
     assert avg.first_alone_log_none == pytest.approx(first_alone_log_none(2, 1.0))
     rng = np.random.default_rng(3)
     x = (rng.normal(size=(256, base.window, len(base.channels))) * 4).astype(np.float32)
@@ -144,6 +149,52 @@ def test_the_cascade_decides_as_the_average_and_runs_it_only_where_it_could_trig
     # one window at a time, as the daemon runs it
     for i in np.flatnonzero(alone)[:3].tolist() + np.flatnonzero(~alone)[:3].tolist():
         assert np.allclose(avg.decision_log_probabilities(x[i : i + 1])[0], got[i], atol=1e-5)
+    # an average written before the rest was (no classifier-rest.onnx): the whole one runs
+    del m["classifier"]["first_member"]["rest"], m["files"][REST_MEMBERS]
+    (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
+    older = load_bundle(tmp_path / "avg")
+    assert older.rest_members is None
+    assert np.array_equal(older.decision_log_probabilities(x), got)
+
+
+def test_the_rest_of_the_average_fed_the_first_member_is_the_whole_average(tmp_path: Path):
+    """``classifier-rest.onnx`` is the averaged graph cut below its first member: fed the
+    first member's output it gives the whole graph's, bit for bit, so where the first member is
+    unsure the daemon runs K networks, not K + 1."""
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    norm = load_bundle(BASE).manifest["normalisation"]
+    other = {"mean": [v - 0.2 for v in norm["mean"]], "std": [v * 0.8 for v in norm["std"]]}
+    write_average(BASE, [_member(tmp_path, normalisation=other)], tmp_path / "avg", "test")
+    avg = load_bundle(tmp_path / "avg")
+    x = (np.random.default_rng(5).normal(size=(64, avg.window, 10)) * 3).astype(np.float32)
+    first = avg.first_member.run(None, {"x": x})[0]
+    rest = avg.rest_members.run(None, {"x": x, avg.rest_first_input: first})[0]
+    assert np.array_equal(rest, avg.log_probabilities(x))
+    # the rest is not the first member again: fed another first output, the average moves
+    moved = avg.rest_members.run(None, {"x": x, avg.rest_first_input: first - 3.0})[0]
+    assert not np.allclose(moved, rest)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda m: m["files"].pop(REST_MEMBERS), "rest of the average's file"),
+        (lambda m: m["classifier"]["first_member"]["rest"].pop("first_input"), "invalid"),
+        (
+            lambda m: m["classifier"]["first_member"]["rest"].update(first_input="nope"),
+            "does not take",
+        ),
+    ],
+)
+def test_a_broken_rest_of_the_average_is_refused(tmp_path: Path, edit, message: str):
+    if not (BASE / MANIFEST).is_file():
+        pytest.skip("no shipped outputs bundle")
+    m = write_average(BASE, [_member(tmp_path)], tmp_path / "avg", "test")
+    edit(m)
+    (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(BundleError, match=message):
+        load_bundle(tmp_path / "avg")
 
 
 def test_an_average_of_one_has_no_first_member(tmp_path: Path):
@@ -152,6 +203,7 @@ def test_an_average_of_one_has_no_first_member(tmp_path: Path):
     m = write_average(BASE, [_member(tmp_path)], tmp_path / "one", "test", include_base=False)
     assert "first_member" not in m["classifier"]
     assert not (tmp_path / "one" / FIRST_MEMBER).exists()
+    assert not (tmp_path / "one" / REST_MEMBERS).exists()
     assert load_bundle(tmp_path / "one").first_member is None
 
 
@@ -210,7 +262,7 @@ def test_the_cascade_count_finds_no_trigger_that_differs(tmp_path: Path, tiny_ca
     (tmp_path / "avg" / MANIFEST).write_text(json.dumps(m))
     c = count(tmp_path / "avg", tiny_campaign, 4)
     assert c["flights"] == 4 and c["windows"] > 100
-    assert c["mismatches"] == 0
+    assert c["mismatches"] == 0 and c["max_abs_diff"] == 0.0
     assert 0 <= c["whole"] < c["windows"]
     assert (
         main(["--models", str(tmp_path / "avg"), "--data", str(tiny_campaign), "--flights", "2"])

@@ -5,9 +5,11 @@
 For a bundle made by ``fdid average`` (its ``classifier-first.onnx``), every window of the
 flights is classified twice, by the whole average and as the daemon does
 (:meth:`fdid.bundle.Bundle.decision_log_probabilities`: the first member alone where it is sure
-enough of "no fault"). It prints how many windows needed the whole average, whether any trigger
-decision (evidence above the fast or the slow threshold) differs, and the CPU each way. A
-difference is a bug: the command exits 1.
+enough of "no fault", the rest of the average fed its output elsewhere). It prints how many
+windows needed more than the first member, whether any trigger decision (evidence above the fast
+or the slow threshold) differs, the largest difference of log-probability on those windows
+(0 where the rest of the average gives the whole's, node for node), and the CPU each way. A
+differing trigger decision is a bug: the command exits 1.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def count(models: Path, data: Path, flights: int | None) -> dict[str, float]:
     runs = load_campaign(data, rate_hz=b.rate_hz, progress=False)[:flights]
     none, lows = b.none_index, [t for t in (b.fault_threshold, b.slow_threshold) if t]
     out = {"flights": len(runs), "windows": 0, "whole": 0, "mismatches": 0, "cpu_whole_s": 0.0,
-           "cpu_decision_s": 0.0}  # fmt: skip
+           "cpu_decision_s": 0.0, "max_abs_diff": 0.0}  # fmt: skip
     for f in runs:
         x, _ = f.windows(b.window, b.stride, b.channels)
         xn = b.normaliser.apply(x)
@@ -42,7 +44,11 @@ def count(models: Path, data: Path, flights: int | None) -> dict[str, float]:
         out["cpu_decision_s"] += time.process_time() - t1
         first = b.first_member.run(None, {"x": xn})[0]
         out["windows"] += len(xn)
-        out["whole"] += int((first[:, none] <= b.first_alone_log_none).sum())
+        unsure = first[:, none] <= b.first_alone_log_none
+        out["whole"] += int(unsure.sum())
+        if unsure.any():
+            diff = float(abs(decided[unsure] - whole[unsure]).max())
+            out["max_abs_diff"] = max(out["max_abs_diff"], diff)
         e_whole, e_dec = fault_evidence_batch(whole, none), fault_evidence_batch(decided, none)
         out["mismatches"] += int(sum(((e_whole > t) != (e_dec > t)).sum() for t in lows))
     return out
@@ -57,8 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     c = count(a.models, a.data, a.flights)
     share = 100 * c["whole"] / max(c["windows"], 1)
-    print(f"{c['flights']} flights, {c['windows']} windows: the whole average ran on "
-          f"{c['whole']} ({share:.2f} %); trigger decisions that differ: {c['mismatches']}; CPU "
+    print(f"{c['flights']} flights, {c['windows']} windows: more than the first member ran on "
+          f"{c['whole']} ({share:.2f} %), the largest difference there {c['max_abs_diff']:.3g}; "
+          f"trigger decisions that differ: {c['mismatches']}; CPU "
           f"{c['cpu_whole_s']:.1f} s the whole average everywhere, {c['cpu_decision_s']:.1f} s "
           "as the daemon runs it")  # fmt: skip
     return 1 if c["mismatches"] else 0

@@ -99,16 +99,16 @@ def replay(
         for b in bundles:
             b.stride = stride
     if stub_models:
+        sessions = ("detector", "classifier", "first_member", "rest_members")
         for b in bundles:
-            b.detector = _Recorded(b.detector)
-            b.classifier = _Recorded(b.classifier)
-            if b.first_member is not None:
-                b.first_member = _Recorded(b.first_member)
+            for name in sessions:
+                if getattr(b, name) is not None:
+                    setattr(b, name, _Recorded(getattr(b, name)))
         _replay(loaded, tlog, False, work)
         for b in bundles:
-            b.detector.playing = b.classifier.playing = 0
-            if b.first_member is not None:
-                b.first_member.playing = 0
+            for name in sessions:
+                if getattr(b, name) is not None:
+                    getattr(b, name).playing = 0
         out = _replay(loaded, tlog, paced, work)
         out["mode"] += ", models' outputs played back"
         return out

@@ -18,7 +18,10 @@ gate after them (``fdid gate``); the command says so.
 The first member alone is written beside it (``classifier-first.onnx``): where it is sure
 enough of "no fault" that the average could not reach a trigger threshold, the daemon runs it
 alone (:meth:`fdid.bundle.Bundle.decision_log_probabilities`), so an average of K costs about
-one network on most windows.
+one network on most windows. On the others the rest of the average runs
+(``classifier-rest.onnx``: the averaged graph cut below the first member, fed its output), so
+a window that could trigger costs the K networks, not K + 1, and its result is the whole
+graph's, node for node.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from fdid.bundle import FIRST_MEMBER, MANIFEST, load_bundle, sha256_file
+from fdid.bundle import FIRST_MEMBER, MANIFEST, REST_MEMBERS, load_bundle, sha256_file
 from fdid.errors import BundleError
 
 INPUT_KEYS = ("channels", "rate_hz", "window", "stride")
@@ -91,6 +94,22 @@ def average_graph(models: list[Any], affines: list[tuple | None]) -> Any:
     return model
 
 
+def rest_graph(model: Any) -> tuple[Any, str]:
+    """An averaged classifier (:func:`average_graph`, two members or more) → (the same graph
+    without its first member's nodes, the name of the tensor it takes in their place: the first
+    member's log-probabilities, beside ``x``). The nodes after that tensor are the average's
+    own, so fed the first member's output it gives the average's, bit for bit."""
+    from onnx import shape_inference, utils
+
+    top = [n for n in model.graph.node if n.op_type == "Max" and list(n.output) == ["avg_top"]]
+    if len(top) != 1 or len(top[0].input) < 2:
+        raise BundleError("not an averaged classifier of two or more members (fdid average)")
+    first_out = top[0].input[0]
+    typed = shape_inference.infer_shapes(model)  # the cut tensor's type, for the new input
+    rest = utils.Extractor(typed).extract_model(["x", first_out], [model.graph.output[0].name])
+    return rest, first_out
+
+
 def write_average(
     base: Path, members: list[Path], out: Path, command: str, include_base: bool = True
 ) -> dict[str, Any]:
@@ -126,13 +145,21 @@ def write_average(
     cfile = out / m["classifier"]["file"]
     onnx.save(model, str(cfile))
     m["files"][m["classifier"]["file"]] = sha256_file(cfile)
-    m["files"].pop(FIRST_MEMBER, None)  # the base's own, were it an average
+    for name in (FIRST_MEMBER, REST_MEMBERS):  # the base's own, were it an average
+        m["files"].pop(name, None)
+        (out / name).unlink(missing_ok=True)
     m["classifier"].pop("first_member", None)
-    (out / FIRST_MEMBER).unlink(missing_ok=True)
     if len(graphs) > 1:  # the first member alone: the daemon runs the rest only where it must
         onnx.save(average_graph(graphs[:1], affines[:1]), str(out / FIRST_MEMBER))
         m["files"][FIRST_MEMBER] = sha256_file(out / FIRST_MEMBER)
-        m["classifier"]["first_member"] = {"file": FIRST_MEMBER, "members": len(graphs)}
+        rest, first_input = rest_graph(model)
+        onnx.save(rest, str(out / REST_MEMBERS))
+        m["files"][REST_MEMBERS] = sha256_file(out / REST_MEMBERS)
+        m["classifier"]["first_member"] = {
+            "file": FIRST_MEMBER,
+            "members": len(graphs),
+            "rest": {"file": REST_MEMBERS, "first_input": first_input},
+        }
     m["classifier"]["members"] = [
         {"bundle": str(p), "sha256": sha256_file(f),
          "training": x.manifest.get("training", {}).get("command")}
