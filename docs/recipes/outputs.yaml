@@ -21,6 +21,10 @@
 # The shipped bundle's thresholds were chosen again for the 3-of-4 rule without retraining (the
 # networks do not depend on it): the same command with --thresholds-only data/checkpoints/outputs
 # --out data/checkpoints/outputs-r (its namer campaigns are then not read).
+# A fault is named once the class probabilities of the identification windows reach 0.6 (the
+# default 0.7 waits longer): chosen on the dev campaigns for the shipped average of four, where
+# it took the p95 delay from 72.8 to 60.0 ms and naming at +100 ms from 96.7 to 97.7 %, at 1 % more
+# first alerts naming other motors than the lost ones (docs/learning_experiments.md §37, §38).
 data:
   channels: [accel, gyro, outputs]
   early_s: 0.15
@@ -30,5 +34,6 @@ decision:
   fault_debounce_m: 1
   slow_debounce_n: 3
   slow_debounce_m: 4
+  min_confidence: 0.6
   trim_trigger: true
   trim_tau_s: 8.0
