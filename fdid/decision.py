@@ -57,6 +57,10 @@ class DecisionConfig:
     # triggers within tens of milliseconds; every 4th saves a quarter of the daemon's CPU
     detector_every: int = 4
     min_confidence: float = 0.7  # classifier probability needed to name a fault
+    # ... and to revise a name already given (None: min_confidence): a fault can be named early
+    # at a lower confidence while a revision, which a tumbling vehicle's windows can lead to
+    # other motors, still waits for a surer class (docs/learning_experiments.md §38)
+    revise_confidence: float | None = None
     veto_confidence: float = 0.9  # "no fault" this sure holds back an alert ...
     persist_windows: int = 10  # ... unless the detector keeps firing this many windows
     identify_horizon_s: float = 0.5  # identification may be revised this long after the trigger
@@ -161,6 +165,8 @@ class Decider:
             raise ValueError("detector_every must be a whole number ≥ 1")
         if not cfg.partial_span_s >= 0:
             raise ValueError("partial_span_s must be ≥ 0")
+        if cfg.revise_confidence is not None and not 0 < cfg.revise_confidence <= 1:
+            raise ValueError("revise_confidence must be in (0, 1], or null: min_confidence")
         self._partials = [i for i, c in enumerate(classes) if c.kind == "partial"]
         self._namer = namer
         by_motors = {c.motors: c for c in classes if c.kind == "partial"}
@@ -292,7 +298,10 @@ class Decider:
             cls = self.classes[best]
             if cls.kind == "partial":
                 cls = self._partial_motor(time_usec) or cls
-            if cls.kind != "none" and conf >= cfg.min_confidence:
+            need = cfg.min_confidence
+            if self._named is not None and cfg.revise_confidence is not None:
+                need = cfg.revise_confidence
+            if cls.kind != "none" and conf >= need:
                 if cls != self._named and not self._drops_named_motor(cls):
                     self._named = cls
                     events.append(self._event("fault", time_usec, score, cls.kind, cls, conf))

@@ -396,3 +396,24 @@ def _check_revision(
         assert len(faults) == 1
     else:
         assert len(faults) == 2 and faults[1].motors == revised
+
+
+def _named_sequence(later_p: float, **cfg_changes) -> list[tuple[int, tuple[int, ...]]]:
+    """M1 named at 0.65 at the trigger (window 31), then from window 32 M1+3+4 at ``later_p``."""
+    k = 30
+    cfg = DecisionConfig(**{**CFG.__dict__, "min_confidence": 0.6, **cfg_changes})
+    clf = Classifier(lambda i: _probs("M1", 0.65) if i < k + 2 else _probs("M1+3+4", later_p))
+    _, events = _run(_scores(150, range(k, 150)), clf, cfg)
+    return [(i, e.motors) for i, e in events if e.event == "fault"]
+
+
+def test_a_revision_waits_for_revise_confidence_while_the_first_name_needs_min_confidence():
+    # without it a revision needs min_confidence only: the later class at 0.65 revises
+    assert [m for _, m in _named_sequence(0.65)] == [(1,), (1, 3, 4)]
+    # with 0.8: the first name still comes at 0.65 (no later), the revision at 0.65 never does
+    kept = _named_sequence(0.65, revise_confidence=0.8)
+    assert kept == _named_sequence(0.65)[:1]
+    # ... and a surer later class does revise
+    assert [m for _, m in _named_sequence(0.99, revise_confidence=0.8)] == [(1,), (1, 3, 4)]
+    with pytest.raises(ValueError, match="revise_confidence"):
+        Decider(THR, DEFAULT_CLASSES, DecisionConfig(revise_confidence=1.5))

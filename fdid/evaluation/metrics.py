@@ -11,6 +11,7 @@ from fdid.evaluation.flights import IDENT_DELAYS_MS, FlightOutcome
 
 IDENT_AT_MS = 300  # identification "within 300 ms": the class in force at onset + 300 ms
 PARTIAL_STRONG = 0.5  # partial losses of ≥ 50 % of thrust (factor ≤ 0.5) are scored
+PARTIAL_NAMED_MS = 500  # ... their motor named by the identification in force at onset + 500 ms
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -130,6 +131,8 @@ def label_groups(outcomes: list[FlightOutcome]) -> dict:
                 "thrust_factor": o.thrust_factor if o.cls.kind == "partial" else None,
                 "delay_ms": o.delay_ms,
                 f"named_at_{IDENT_AT_MS}ms": o.ident_at.get(IDENT_AT_MS),
+                "partial_named": _motor_right(o) if o.cls.kind == "partial" else None,
+                f"named_at_{PARTIAL_NAMED_MS}ms": o.ident_at.get(PARTIAL_NAMED_MS),
                 "airborne_hours": round(o.airborne_hours, 4),
                 "normal_flight_hours": round(o.normal_hours, 4),
                 "alert_episodes": o.alert_episodes,
@@ -185,7 +188,7 @@ def _keep_roc(o: FlightOutcome) -> bool:
 def _motor_right(o: FlightOutcome) -> bool:
     """A partial loss counts as named when the identification in force at 500 ms names its motor
     (as a partial loss or a loss of that motor alone)."""
-    name = o.ident_at.get(500)
+    name = o.ident_at.get(PARTIAL_NAMED_MS)
     return name in (o.cls.name, "M" + o.cls.name[1:])
 
 

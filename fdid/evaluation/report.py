@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from fdid.evaluation.metrics import PARTIAL_NAMED_MS, PARTIAL_STRONG
+
 TARGETS = [  # (label, path in the summary, comparison, value)
     ("window ROC-AUC", ("detection", "window_roc_auc"), ">=", 0.99),
     ("delay median (ms)", ("detection", "delay_ms_median"), "<=", 80.0),
@@ -355,6 +357,23 @@ def _look_at_lines(lab: dict | None, slowest: int = 5) -> list[str]:
     undetected = [r for r in loss if r["delay_ms"] is None]
     if undetected:
         out.append("- Not detected: " + "; ".join(f"{where(r)} {r['fault']}" for r in undetected))
+    strong = [
+        r for r in rows
+        if r["label"] == "partial" and r.get("thrust_factor") is not None
+        and r["thrust_factor"] <= PARTIAL_STRONG and r.get("partial_named") is False
+    ]  # fmt: skip
+    if strong:
+        late = f"named_at_{PARTIAL_NAMED_MS}ms"
+        out.append(
+            f"- Partial losses of ≥ 50 % not named by onset + {PARTIAL_NAMED_MS} ms: "
+            + "; ".join(
+                f"{where(r)} {r['fault']} at {r['thrust_factor']:.2f}, first alert "
+                + (f"{_fmt(r['delay_ms'])} ms" if r["delay_ms"] is not None else "never")
+                + f", said {r.get(late) or 'nothing'}"
+                for r in strong
+            )
+            + "."
+        )
     return [*out, ""]
 
 
