@@ -165,7 +165,9 @@ class Decider:
             raise ValueError("detector_every must be a whole number ≥ 1")
         if not cfg.partial_span_s >= 0:
             raise ValueError("partial_span_s must be ≥ 0")
-        if cfg.revise_confidence is not None and not 0 < cfg.revise_confidence <= 1:
+        rc = cfg.revise_confidence
+        if rc is not None and (isinstance(rc, bool) or not isinstance(rc, int | float)
+                               or not 0 < rc <= 1):  # fmt: skip
             raise ValueError("revise_confidence must be in (0, 1], or null: min_confidence")
         self._partials = [i for i, c in enumerate(classes) if c.kind == "partial"]
         self._namer = namer

@@ -417,3 +417,5 @@ def test_a_revision_waits_for_revise_confidence_while_the_first_name_needs_min_c
     assert [m for _, m in _named_sequence(0.99, revise_confidence=0.8)] == [(1,), (1, 3, 4)]
     with pytest.raises(ValueError, match="revise_confidence"):
         Decider(THR, DEFAULT_CLASSES, DecisionConfig(revise_confidence=1.5))
+    with pytest.raises(ValueError, match="revise_confidence"):
+        Decider(THR, DEFAULT_CLASSES, DecisionConfig(revise_confidence="0.7"))

@@ -25,6 +25,9 @@
 # default 0.7 waits longer): chosen on the dev campaigns for the shipped average of four, where
 # it took the p95 delay from 72.8 to 60.0 ms and naming at +100 ms from 96.7 to 97.7 %, at 1 % more
 # first alerts naming other motors than the lost ones (docs/learning_experiments.md §37, §38).
+# A name once given is revised only to a class at 0.7: at 0.6 the windows of ArduCopter SITL's
+# tumbling vehicle revised single-motor losses to triples (validation SITL flights, seed 5300:
+# named at +300 ms 81.2 % against 96.9 %; §38); on dev it costs nothing but +100 ms 97.3 %.
 data:
   channels: [accel, gyro, outputs]
   early_s: 0.15
@@ -35,5 +38,6 @@ decision:
   slow_debounce_n: 3
   slow_debounce_m: 4
   min_confidence: 0.6
+  revise_confidence: 0.7
   trim_trigger: true
   trim_tau_s: 8.0

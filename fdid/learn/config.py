@@ -135,10 +135,13 @@ def from_dict(cls: type, data: dict[str, Any], where: str = "") -> Any:
         current = getattr(defaults, key)
         if dataclasses.is_dataclass(current):
             kwargs[key] = from_dict(type(current), value, name)
-        elif current is None:  # an optional integer (torch_seed)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
-                raise ConfigError(f"config key {name!r}: expected an integer or null")
-            kwargs[key] = value
+        elif current is None:  # an optional number: torch_seed (int), revise_confidence (float)
+            real = "float" in str(fields[key].type)
+            kinds = (int, float) if real else (int,)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, kinds)):
+                what = "a number" if real else "an integer"
+                raise ConfigError(f"config key {name!r}: expected {what} or null")
+            kwargs[key] = float(value) if real and value is not None else value
         elif isinstance(current, tuple):
             if not isinstance(value, list | tuple):
                 raise ConfigError(f"config key {name!r}: expected a list")
