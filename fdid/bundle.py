@@ -158,20 +158,17 @@ class Bundle:
         unsure = first[:, self.none_index] <= self.first_alone_log_none
         if not unsure.any():
             return first
-        if self.rest_members is not None:  # the rest, fed the first's output: the average's
-            if unsure.all():
-                return self._rest(windows, first)
-            first = np.array(first)
-            first[unsure] = self._rest(np.ascontiguousarray(windows[unsure]), first[unsure])
-            return first
         if unsure.all():
-            return self.log_probabilities(windows)
+            return self._average(windows, first)
         first = np.array(first)
-        first[unsure] = self.log_probabilities(np.ascontiguousarray(windows[unsure]))
+        first[unsure] = self._average(np.ascontiguousarray(windows[unsure]), first[unsure])
         return first
 
-    def _rest(self, windows: np.ndarray, first: np.ndarray) -> np.ndarray:
-        """The average's log-probabilities from the windows and its first member's."""
+    def _average(self, windows: np.ndarray, first: np.ndarray) -> np.ndarray:
+        """The whole average's log-probabilities, given its first member's on the same windows:
+        the rest of the average fed them, or (a bundle without it) the whole average."""
+        if self.rest_members is None:
+            return self.log_probabilities(windows)
         feeds = {"x": windows, self.rest_first_input: np.ascontiguousarray(first, np.float32)}
         return self.rest_members.run(None, feeds)[0]
 
