@@ -1,0 +1,140 @@
+"""The unexplained torque (fdid.torque): streaming against batch, and a weak motor found where it
+was injected in a synthetic vehicle whose angular acceleration follows its commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fdid.torque import (
+    TorqueModel,
+    TorqueObserver,
+    _curve,
+    _lfilter,
+    at_windows,
+    fit,
+    torque_series,
+    warmup_samples,
+)
+
+RATE = 200.0
+# roll, pitch, yaw angular acceleration per unit of each motor's thrust (quad X, SPEC numbering)
+PATTERN = np.array([[-80.0, 80.0, 80.0, -80.0], [85.0, -85.0, 85.0, -85.0], [8.0, 8.0, -8.0, -8.0]])
+
+
+def _vehicle(seed: int, n: int, weak: int | None = None, left: float = 1.0, at: int = 0):
+    """A synthetic vehicle: commands that wander about hover, thrust through the curve and the
+    rotors' lag, angular acceleration = PATTERN · thrust (less a weak motor's lost share from
+    row ``at``) + noise, integrated to the gyro. Returns accel, gyro, commands, thrust."""
+    rng = np.random.default_rng(seed)
+    m = TorqueModel(np.zeros((16, 3)), np.ones(3), np.zeros((3, 4)))
+    cmd = 0.45 + 0.08 * _lfilter(rng.normal(size=(n, 4)), 0.05)
+    t = _lfilter(_curve(m, cmd), 1.0 - np.exp(-1.0 / (RATE * m.rotor_tau_s)))
+    health = np.ones((n, 4))
+    if weak is not None:
+        health[at:, weak - 1] = left
+    thrust_hover = (PATTERN @ np.full(4, t.mean())).reshape(1, 3)  # a balanced hover: no turn
+    acc = (t * health) @ PATTERN.T - thrust_hover + rng.normal(0, 0.5, (n, 3))
+    gyro = np.cumsum(acc, axis=0) / RATE
+    accel = np.column_stack([rng.normal(0, 0.1, n), rng.normal(0, 0.1, n), np.full(n, -9.8)])
+    return accel, gyro, cmd, t
+
+
+def _model() -> TorqueModel:
+    flights = [_vehicle(s, 4000) for s in range(3)]
+    return fit([(a, g, c, np.ones(len(c), bool)) for a, g, c, _ in flights], res_tau_s=0.1)
+
+
+def test_fit_recovers_the_patterns():
+    m = _model()
+    assert m.rows == 12000
+    np.testing.assert_allclose(m.pattern, PATTERN, rtol=0.1, atol=2.0)
+
+
+def _times(n: int, gaps: dict[int, int] | None = None) -> np.ndarray:
+    step = np.full(n, 5000, np.int64)
+    for i, us in (gaps or {}).items():
+        step[i] = us
+    return 1_000_000 + np.cumsum(step)
+
+
+@pytest.mark.parametrize("gaps", [None, {600: 40_000}, {900: 1000}])
+def test_streaming_matches_batch(gaps):
+    """Sample by sample as the daemon feeds it, against the batch series, across a gap (a new
+    stretch: a fresh start, warm-up included) and a step too short for the model's rate."""
+    m = _model()
+    accel, gyro, cmd, _ = _vehicle(7, 1500, weak=3, left=0.5, at=700)
+    cmd[100:103, 1] = np.nan  # missing commands read 0 in both
+    t = _times(1500, gaps)
+    s, k, e = torque_series(m, accel, gyro, cmd, t)
+    obs = TorqueObserver(m)
+    got = []
+    for a in range(0, 1500, 4):  # a window's new samples at a time
+        obs.update(t[a : a + 4], accel[a : a + 4], gyro[a : a + 4], cmd[a : a + 4])
+        got.append(obs.read())
+    s4, k4, e4 = s[3::4], k[3::4], e[3::4]
+    np.testing.assert_allclose([g[0] for g in got], s4, atol=1e-9)
+    assert [g[1] for g in got] == k4.tolist()
+    np.testing.assert_allclose([g[2] for g in got], e4, atol=1e-9)
+    assert obs.samples == 1500
+    assert obs.restarts == (0 if gaps is None else 1)
+
+
+def test_duplicates_and_late_samples_are_skipped():
+    m = _model()
+    accel, gyro, cmd, _ = _vehicle(8, 400)
+    t = _times(400)
+    clean = TorqueObserver(m)
+    clean.update(t, accel, gyro, cmd)
+    noisy = TorqueObserver(m)
+    for i in range(400):
+        noisy.push(int(t[i]), accel[i], gyro[i], cmd[i])
+        if i % 50 == 10:
+            noisy.push(int(t[i]), accel[i] + 5, gyro[i] + 1, cmd[i])  # a duplicate
+            noisy.push(int(t[i - 3]), accel[i - 3], gyro[i - 3], cmd[i - 3])  # a late one
+    assert noisy.read() == pytest.approx(clean.read())
+    assert noisy.restarts == 0
+
+
+def test_a_start_mid_manoeuvre_reads_no_step():
+    """A (re)start while the vehicle turns: the filters start at the first sample's steady
+    state, and the score reads 0 while they settle."""
+    m = _model()
+    accel, gyro, cmd, _ = _vehicle(9, 800)
+    gyro = gyro + np.array([1.5, -1.0, 0.8])  # turning at the start
+    s, _, _ = torque_series(m, accel, gyro, cmd)
+    assert (s[: warmup_samples(m)] == 0).all()
+    normal = torque_series(m, *_vehicle(9, 800)[:3])[0]
+    assert s.max() < 2 * normal.max() + 0.01
+
+
+def test_windows_read_the_sample_that_completes_them():
+    t = np.array([10, 20, 30, 40])
+    v = np.array([1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_array_equal(at_windows(t, v, np.array([20, 25, 40, 50])), [2, 3, 4, 0])
+
+
+@pytest.mark.parametrize("weak", [1, 2, 3, 4])
+def test_a_weak_motor_is_found_where_it_was_injected(weak):
+    m = _model()
+    accel, gyro, cmd, t = _vehicle(10 + weak, 3000, weak=weak, left=0.6, at=2000)
+    s, k, _ = torque_series(m, accel, gyro, cmd)
+    before = s[200:2000].max()
+    after = s[2000 + int(0.5 * RATE) :]  # 500 ms on
+    lost = 0.4 * t[2000:, weak - 1].mean()
+    assert after.min() > 2 * before  # clearly above anything before the loss
+    assert set(k[2000 + int(0.5 * RATE) :]) == {weak}
+    assert after.mean() == pytest.approx(lost, rel=0.25)  # it reads the lost thrust
+
+
+def test_models_round_trip_and_bad_ones_are_refused():
+    m = _model()
+    again = TorqueModel.from_dict(m.to_dict())
+    np.testing.assert_allclose(again.coef, m.coef, atol=1e-6)
+    assert again.res_tau_s == m.res_tau_s
+    with pytest.raises(ValueError, match="coef"):
+        TorqueModel(np.zeros((3, 3)), np.ones(3), np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="positive sd"):
+        TorqueModel(np.zeros((16, 3)), np.zeros(3), np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="unknown"):
+        TorqueModel.from_dict({**m.to_dict(), "gain": 2})
