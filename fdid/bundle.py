@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,9 +23,13 @@ from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.hover import HoverConfig
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
+from fdid.torque import TorqueModel, at_windows, torque_series
 from fdid.trim import STATISTICS as TRIM_STATISTICS
 from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices, command_columns, reads_hover
+
+if TYPE_CHECKING:
+    from fdid.dataset import FlightData
 
 MANIFEST = "manifest.json"
 FORMAT = "fdid-bundle/2"  # 2: the classifier gives log-probabilities
@@ -75,6 +79,30 @@ class Bundle:
     # rest_first_input); None: where the first is unsure the whole average runs
     rest_members: Any = None
     rest_first_input: str | None = None
+    # the torque trigger's command model (fdid.torque) and threshold, if any: it reads each IMU
+    # sample at the IMU's own rate, beside the windows
+    torque: TorqueModel | None = None
+    torque_threshold: float | None = None
+
+    def torques(
+        self, samples: FlightData, window_end_usec: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The torque trigger's (score, motor, share) each window reads (fdid.torque), from the
+        flight's samples at the model's rate (:func:`fdid.dataset.at_rate`); None for a bundle
+        without it."""
+        if self.torque is None:
+            return None
+        if samples.outputs is None:
+            z = np.zeros(len(window_end_usec))
+            return z, z.astype(np.int64), z
+        series = torque_series(
+            self.torque,
+            samples.values[:, 0:3],
+            samples.values[:, 3:6],
+            samples.outputs,
+            samples.time_usec,
+        )
+        return tuple(at_windows(samples.time_usec, v, window_end_usec) for v in series)  # type: ignore[return-value]
 
     @property
     def trim_columns(self) -> list[int]:
@@ -129,6 +157,7 @@ class Bundle:
             thrust_threshold=self.thrust_threshold,
             trim_threshold=self.trim_threshold,
             rate_hz=self.rate_hz,
+            torque_threshold=self.torque_threshold,
         )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:
@@ -252,6 +281,9 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         trim_threshold = None if rt is None else float(rt)
         if decision.trim_trigger and trim_threshold is None:
             raise BundleError(f"{mpath}: the trim trigger is on but has no trim_threshold")
+        tq = m.get("torque")
+        torque = None if tq is None else TorqueModel.from_dict(tq["model"])
+        torque_threshold = None if tq is None else float(tq["threshold"])
         nm = m.get("namer")
         namer_motors = tuple(int(k) for k in nm["motors"]) if nm is not None else ()
         namer_file = nm["file"] if nm is not None else None
@@ -291,6 +323,11 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
                 f"{mpath}: unknown trim statistic {decision.trim_statistic!r} (this fdid "
                 f"reads {', '.join(TRIM_STATISTICS)}): a bundle from a newer fdid?"
             )
+    if torque is not None:
+        if "outputs" not in (m["input"].get("inputs") or []):
+            raise BundleError(f"{mpath}: the torque trigger needs the motor outputs as an input")
+        if not torque_threshold > 0:
+            raise BundleError(f"{mpath}: the torque trigger needs a positive threshold")
     if reads_hover(channels):
         made = ((m["input"].get("outputs") or {}).get("hover")) or {}
         ours = HoverConfig().as_dict()
@@ -382,6 +419,8 @@ def load_bundle(path: str | Path, threads: int = 1, batch: int | None = None) ->
         first_alone,
         rest_members,
         rest_first_input,
+        torque,
+        torque_threshold,
     )
     try:
         bundle.decider()

@@ -33,6 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "fdid.calibration.cli",
         "fit a bundle to one vehicle from its own normal flights",
     ),
+    "torque": (
+        "fdid.learn.cli_torque",
+        "fit a bundle's torque trigger (the commands' unexplained torque) on normal flights",
+    ),
     "gate": (
         "fdid.evaluation.cli_gate",
         "choose a bundle's model gate (no model on calm windows) on its training campaigns",

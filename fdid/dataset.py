@@ -433,28 +433,42 @@ def load_campaign(
         for j in todo:
             _decode_one(j)
     campaign = _campaign_id(d)
-    flights = []
-    for (tlog, label_path), job in zip(pairs, jobs, strict=True):
-        z = np.load(_decode_one(job))
-        label = _read_label(label_path)
-        spans = tuple((int(a), None if b < 0 else int(b)) for a, b in z["airborne"])
-        flights.append(
-            FlightData(
-                tlog.stem,
-                campaign,
-                label,
-                z["time_usec"],
-                z["values"],
-                z["segment"],
-                tlog,
-                spans,
-                float(rate_hz),
-                imu_rate_hz=float(z["imu_rate_hz"]) if "imu_rate_hz" in z else None,
-                outputs=z.get("outputs"),
-                outputs_source=str(z["outputs_source"]) if "outputs_source" in z else None,
-            )
-        )
-    return flights
+    return [
+        _from_cache(_decode_one(job), tlog, _read_label(label_path), campaign, float(rate_hz))
+        for (tlog, label_path), job in zip(pairs, jobs, strict=True)
+    ]
+
+
+def _from_cache(
+    cache: str, tlog: Path, label: dict[str, Any], campaign: str, rate_hz: float
+) -> FlightData:
+    z = np.load(cache)
+    spans = tuple((int(a), None if b < 0 else int(b)) for a, b in z["airborne"])
+    return FlightData(
+        tlog.stem,
+        campaign,
+        label,
+        z["time_usec"],
+        z["values"],
+        z["segment"],
+        tlog,
+        spans,
+        rate_hz,
+        imu_rate_hz=float(z["imu_rate_hz"]) if "imu_rate_hz" in z else None,
+        outputs=z.get("outputs"),
+        outputs_source=str(z["outputs_source"]) if "outputs_source" in z else None,
+    )
+
+
+def at_rate(flight: FlightData, rate_hz: float, source: str = "auto") -> FlightData:
+    """The same recording on another grid (decoded once, cached beside the others): the torque
+    observer's samples at the IMU's own rate beside the bundle's grid (fdid.torque)."""
+    if flight.tlog is None:
+        raise DataError(f"{flight.name}: no recording to decode at {rate_hz:g} Hz")
+    if flight.rate_hz == rate_hz:
+        return flight
+    job = (str(flight.tlog), source, float(rate_hz))
+    return _from_cache(_decode_one(job), flight.tlog, flight.label, flight.campaign, rate_hz)
 
 
 SLICE = re.compile(r"^(?P<path>.+)@(?P<a>\d+(?:\.\d+)?%?)?:(?P<b>\d+(?:\.\d+)?%?)?$")

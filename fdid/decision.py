@@ -134,8 +134,10 @@ class Decider:
         thrust_threshold: float | None = None,
         trim_threshold: float | None = None,
         rate_hz: float = 100.0,
+        torque_threshold: float | None = None,
     ) -> None:
         self.threshold = float(threshold)
+        self.torque_threshold = None if torque_threshold is None else float(torque_threshold)
         self.trim_threshold = None if trim_threshold is None else float(trim_threshold)
         self.thrust_threshold = None if thrust_threshold is None else float(thrust_threshold)
         self.fault_threshold = None if fault_threshold is None else float(fault_threshold)
@@ -206,6 +208,7 @@ class Decider:
         )
         self._named_span: tuple[tuple[int, int], FaultClass] | None = None  # the namer's verdict
         self._trim_hit: tuple[int, float] | None = None  # the trim trigger: (motor, confidence)
+        self._torque_hit: tuple[int, float] | None = None  # the torque trigger: (motor, share)
 
     def step(
         self,
@@ -217,6 +220,7 @@ class Decider:
         ae_due: bool = False,
         drop: Callable[[], float] | None = None,
         commands: Callable[[], np.ndarray] | None = None,
+        torque: Callable[[], tuple[float, int, float]] | None = None,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
@@ -236,7 +240,12 @@ class Decider:
         when the bundle has the thrust trigger and the evidence is above ``thrust_evidence``.
 
         ``commands``: a function giving the (R, 4) motor commands of the rows the window added
-        (:mod:`fdid.trim`), asked on every window when the bundle has the trim trigger."""
+        (:mod:`fdid.trim`), asked on every window when the bundle has the trim trigger.
+
+        ``torque``: a function giving the unexplained torque's score, its motor (0: none) and
+        the share of the residual that motor explains after the window's last sample
+        (:mod:`fdid.torque`), asked on every window when the bundle has the torque trigger. Like
+        the trim's, its motor names a partial loss where the classifier names nothing."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -272,7 +281,13 @@ class Decider:
             fired_trim = self.trim.update(commands()) > self.trim_threshold
             if fired_trim and self._trim_hit is None:
                 self._trim_hit = (self.trim.motor, self.trim.confidence)
-        fired = fired_ae or fired_cls or fired_trim
+        fired_torque = False
+        if self.torque_threshold is not None and torque is not None:
+            t_score, t_motor, t_share = torque()
+            fired_torque = t_motor > 0 and t_score > self.torque_threshold
+            if fired_torque and self._torque_hit is None:
+                self._torque_hit = (int(t_motor), float(t_share))
+        fired = fired_ae or fired_cls or fired_trim or fired_torque
         if self.state == NORMAL:
             if not fired:
                 return []
@@ -280,7 +295,7 @@ class Decider:
             self._trigger_usec = time_usec
             recent = (*self._recent, *self._recent_cls, *self._recent_slow, *self._recent_thrust)
             firsts = [t for a, t in recent if a]
-            if fired_trim:
+            if fired_trim or fired_torque:
                 firsts.append(time_usec)
             self._first_above_usec = min(firsts)
             self._above_run = 0
@@ -308,8 +323,9 @@ class Decider:
                     self._named = cls
                     events.append(self._event("fault", time_usec, score, cls.kind, cls, conf))
                     self._alerted = True
-            elif self._trim_hit is not None and not self._alerted:
-                motor, tconf = self._trim_hit  # the classifier names nothing: the trim's motor
+            elif (self._torque_hit or self._trim_hit) is not None and not self._alerted:
+                # the classifier names nothing: the torque's motor, else the trim's
+                motor, tconf = self._torque_hit or self._trim_hit  # type: ignore[misc]
                 tcls = FaultClass("partial", (motor,))
                 self._named = tcls
                 events.append(self._event("fault", time_usec, score, "partial", tcls, tconf))

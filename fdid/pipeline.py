@@ -20,6 +20,7 @@ from fdid.events import Event
 from fdid.hover import HoverConfig, HoverEstimate
 from fdid.imu import ImuSample
 from fdid.resample import Resampler
+from fdid.torque import TorqueObserver
 from fdid.windows import (
     HOVER_CHANNELS,
     IMU_CHANNELS,
@@ -184,6 +185,8 @@ class Pipeline:
         self._skipped: tuple[int, int] | None = None  # the window the latest push did not run
         # the motor commands' columns, for a bundle with the trim trigger (fdid.trim)
         self._trim_cols = b.trim_columns if b.trim_threshold is not None else None
+        # the unexplained torque, fed every IMU sample as it comes (fdid.torque)
+        self.torque = TorqueObserver(b.torque) if b.torque is not None else None
 
     def push(
         self, sample: ImuSample, motors: tuple[float, ...] | None = None, infer: bool = True
@@ -196,6 +199,8 @@ class Pipeline:
         v = sample.values()
         if self.needs_outputs:
             v = (*v, *(motors or NO_MOTORS))
+            if self.torque is not None:  # at the IMU's own rate, before the grid
+                self.torque.push(sample.time_usec, v[0:3], v[3:6], v[9:13])
         values = np.array([v[i] for i in self._rows_of.measured], np.float64)
         grid = self.resampler.push(sample.time_usec, values)
         if self.resampler.generation != self._generation:  # a gap or reboot: refill the window
@@ -287,8 +292,9 @@ class Pipeline:
         if self._trim_cols is not None:
             fresh = min(b.stride, self._rows)  # after a gap: only the fresh rows, never the pad
             commands = lambda: rows[-fresh:, self._trim_cols]  # noqa: E731
+        torque = self.torque.read if self.torque is not None else None
         events = self.decider.step(
-            t_usec, score, classify, x, calm, due, drop, commands
+            t_usec, score, classify, x, calm, due, drop, commands, torque
         )  # x: the namer's handle
         path = "outputs" if self.needs_outputs else "imu"  # which models decided
         return [replace(e, detail={**e.detail, "path": path}) for e in events]

@@ -19,7 +19,8 @@ the commands alone, waits seconds for a manoeuvre's asymmetry to pass:
 
 ``delta_k`` is the share of one motor's full thrust motor k would have lost to explain the
 residual; ``accel_x/y`` carry the rotors' drag at hub height, ``q·spin``, ``p·spin`` the rotors'
-gyroscopic moment. Derivatives are taken as ``(x - lp(x))`` over the filter's lag (no differencing of noise).
+gyroscopic moment. Derivatives are taken as ``x - lp(x)`` over the filter's lag (no
+differencing of noise).
 
 It runs at the recording's own IMU rate, on each sample with the commands paired to it: the
 simulated commands chatter at that rate (the rate controller's D term on the gyro's vibration),
@@ -29,6 +30,7 @@ form, :func:`torque_series` the batch one over a flight; they agree to rounding.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -151,6 +153,13 @@ def _lfilter(x: np.ndarray, a: float) -> np.ndarray:
     return lfilter([a], [1.0, -(1.0 - a)], x, axis=0, zi=zi)[0]
 
 
+def _lfilter0(x: np.ndarray, a: float) -> np.ndarray:
+    """The first-order low-pass along axis 0, from 0."""
+    from scipy.signal import lfilter
+
+    return lfilter([a], [1.0, -(1.0 - a)], x, axis=0)
+
+
 def fit_rows(
     m: TorqueModel, accel: np.ndarray, gyro: np.ndarray, cmd: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -227,9 +236,7 @@ def torque_series(
     for s0, s1 in _runs(seg):
         x, y = fit_rows(m, accel[s0:s1], gyro[s0:s1], cmd[s0:s1])
         raw = (y - x @ m.coef) / m.sd
-        from scipy.signal import lfilter
-
-        r[s0:s1] = lfilter([a_res], [1.0, -(1.0 - a_res)], raw, axis=0)  # from 0
+        r[s0:s1] = _lfilter0(raw, a_res)  # the residual's filter starts from 0
         warm[s0 : min(s1, s0 + warmup_samples(m))] = True
     score, motor, share = m.read(r)
     score[warm], motor[warm], share[warm] = 0.0, 0, 0.0
@@ -239,7 +246,7 @@ def torque_series(
 def _runs(seg: np.ndarray) -> list[tuple[int, int]]:
     edges = np.flatnonzero(np.diff(seg)) + 1
     bounds = [0, *edges.tolist(), len(seg)]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    return [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
 
 
 def at_windows(time_usec: np.ndarray, series: np.ndarray, window_end_usec: np.ndarray):

@@ -10,7 +10,7 @@ import numpy as np
 from fdid.airborne import gate_windows
 from fdid.bundle import Bundle
 from fdid.classes import FaultClass
-from fdid.dataset import FlightData
+from fdid.dataset import FlightData, at_rate
 from fdid.decision import fault_evidence_batch
 from fdid.events import Event
 from fdid.windows import grid_index
@@ -81,12 +81,15 @@ def evaluate_flight(
     flight: FlightData,
     gate: bool = True,
     networks: tuple[np.ndarray, np.ndarray] | None = None,
+    samples: FlightData | None = None,
 ) -> FlightOutcome:
     """Score every window of a flight and run the decision logic over them. With ``gate``, as
     ``fdid run`` does by default: alerts only while the recording says armed and airborne, the
     decision starting afresh each time it takes off; normal flight-hours are airborne ones.
     ``networks``: the detector's error vectors and the classifier's log-probabilities of every
-    window under the bundle's normalisation, when already computed (fdid calibrate)."""
+    window under the bundle's normalisation, when already computed (fdid calibrate).
+    ``samples``: the flight at the torque model's rate, for a bundle with the torque trigger
+    (default: decoded from its recording, :func:`fdid.dataset.at_rate`)."""
     x, t = flight.windows(bundle.window, bundle.stride, bundle.channels)
     xn = bundle.normaliser.apply(x)
     if networks is None:
@@ -96,6 +99,12 @@ def evaluate_flight(
     detection = detection_score(bundle, scores, logp)
     drops = bundle.drops(x)
     commands = bundle.new_commands(x) if bundle.trim_threshold is not None else None
+    torques = None
+    if bundle.torque is not None:
+        native = samples or at_rate(
+            flight, bundle.torque.rate_hz, bundle.manifest["input"].get("source", "auto")
+        )
+        torques = bundle.torques(native, t)
     calm = bundle.calm(xn)
     if bundle.thrust_threshold is not None:  # as the daemon: never calm past the thrust trigger
         calm &= drops <= bundle.thrust_threshold
@@ -126,6 +135,8 @@ def evaluate_flight(
         step = decider.step(
             int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due, lambda i=i: drops[i],
             lambda i=i: commands[i],
+            None if torques is None else (
+                lambda i=i: (float(torques[0][i]), int(torques[1][i]), float(torques[2][i]))),
         )  # fmt: skip
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
