@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,9 @@ YAW_DIR = (1.0, 1.0, -1.0, -1.0)  # M1, M2 spin one way, M3, M4 the other (SPEC'
 N_FEATURES = 16
 WARMUP_S = 0.1  # after a (re)start the score reads 0 this long (the derivative filters settle)
 MAX_STEP, MIN_STEP = 2.5, 0.5  # sample steps, in model periods, that keep a stretch going
+# commands repeated from the sample before in more than HELD_MAX of the latest HELD_WINDOW
+# samples: the outputs come slower than the IMU (held for its samples), no input for the model
+HELD_WINDOW, HELD_MAX = 40, 12
 
 
 @dataclass(frozen=True)
@@ -227,19 +231,33 @@ def torque_series(
     time_usec: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M,) score, motor, explained share after each sample, as :class:`TorqueObserver` gives
-    them sample by sample (restarted where ``time_usec``, if given, breaks the stretch)."""
+    them sample by sample: restarted where ``time_usec``, if given, breaks the stretch and after
+    a sample with a missing command (which reads 0), 0 while warming up and while the commands
+    are held (:data:`HELD_MAX`)."""
+    cmd = np.asarray(cmd, np.float64)
     n = len(accel)
     seg = np.zeros(n, np.int64) if time_usec is None else stretches(time_usec, m.rate_hz)
+    missing = np.isnan(cmd).any(axis=1)
+    seg = seg * 2 * (n + 1) + np.cumsum(missing)  # a new stretch after each missing one
     r = np.zeros((n, 3))
-    warm = np.zeros(n, bool)
+    off = missing.copy()  # samples that read 0
     a_res = _alpha(m.res_tau_s, m.rate_hz)
     for s0, s1 in _runs(seg):
-        x, y = fit_rows(m, accel[s0:s1], gyro[s0:s1], cmd[s0:s1])
+        if missing[s0]:
+            s0 += 1  # the missing sample itself is skipped
+        if s1 <= s0:
+            continue
+        c = cmd[s0:s1]
+        x, y = fit_rows(m, accel[s0:s1], gyro[s0:s1], c)
         raw = (y - x @ m.coef) / m.sd
         r[s0:s1] = _lfilter0(raw, a_res)  # the residual's filter starts from 0
-        warm[s0 : min(s1, s0 + warmup_samples(m))] = True
+        off[s0 : min(s1, s0 + warmup_samples(m))] = True
+        rep = np.concatenate([[0], np.all(c[1:] == c[:-1], axis=1).astype(np.int64)])
+        cs = np.cumsum(rep)
+        held = cs - np.concatenate([np.zeros(HELD_WINDOW, np.int64), cs[:-HELD_WINDOW]])[: len(cs)]
+        off[s0:s1] |= held > HELD_MAX
     score, motor, share = m.read(r)
-    score[warm], motor[warm], share[warm] = 0.0, 0, 0.0
+    score[off], motor[off], share[off] = 0.0, 0, 0.0
     return score, motor, share
 
 
@@ -282,6 +300,9 @@ class TorqueObserver:
         self._c_dt = (c[4:8].T / self._lag).tolist()
         self._c_rest = c[8:16].T.tolist()  # gyro (3), 1, accel x, y, q·spin, p·spin
         self._inv_sd = (1.0 / m.sd).tolist()
+        a = m.whitened_patterns()
+        self._cols = a.T.tolist()  # (4, 3) each motor's whitened pattern
+        self._norms = (a * a).sum(axis=0).tolist()
         self.restarts = 0
         self.samples = 0
         self.reset()
@@ -290,6 +311,9 @@ class TorqueObserver:
         self._last_usec: int | None = None
         self._n = 0  # samples since the (re)start
         self._r = [0.0, 0.0, 0.0]  # the whitened residual, low-passed
+        self._prev_cmd: tuple | None = None
+        self._held: deque[bool] = deque(maxlen=HELD_WINDOW)  # repeated commands, latest samples
+        self._held_n = 0
 
     def push(self, time_usec: int, accel: tuple, gyro: tuple, cmd: tuple) -> None:
         """One sample: (3,) accel m/s², (3,) gyro rad/s, (4,) commands 0..1 (NaN: missing)."""
@@ -304,13 +328,25 @@ class TorqueObserver:
             elif step > self._max_step_us:
                 self.restarts += 1
                 self.reset()
+        if any(uk != uk for uk in cmd):  # a missing command: skipped, a fresh start after it
+            if self._n:
+                self.restarts += 1
+            self.reset()
+            return
         self._last_usec = time_usec
         self.samples += 1
+        cmd = tuple(cmd)
+        rep = cmd == self._prev_cmd
+        if len(self._held) == HELD_WINDOW:
+            self._held_n -= self._held[0]
+        self._held.append(rep)
+        self._held_n += rep
+        self._prev_cmd = cmd
         m = self.model
         lo, span, e = m.spin_min, m.spin_max - m.spin_min, m.expo
         thrust = []
         for uk in cmd:
-            x = 0.0 if uk != uk else (uk - lo) / span  # a missing command reads 0
+            x = (uk - lo) / span
             x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
             thrust.append((1.0 - e) * x + e * x * x)
         ax, ay = accel[0], accel[1]
@@ -367,7 +403,15 @@ class TorqueObserver:
     def read(self) -> tuple[float, int, float]:
         """The score, its motor (0: none) and the share it explains, after the latest sample
         (0, 0, 0 while warming up)."""
-        if self._n <= self._warmup:
+        if self._n <= self._warmup or self._held_n > HELD_MAX:
             return 0.0, 0, 0.0
-        s, k, e = self.model.read(np.array(self._r))
-        return float(s), int(k), float(e)
+        r0, r1, r2 = self._r  # as TorqueModel.read, in plain floats (a few µs a window)
+        rr = max(r0 * r0 + r1 * r1 + r2 * r2, 1e-300)
+        best, motor, share = -math.inf, 0, 0.0
+        for k in range(4):
+            c, n = self._cols[k], self._norms[k]
+            dot = r0 * c[0] + r1 * c[1] + r2 * c[2]
+            explained = dot * dot / n / rr
+            if explained >= self.model.min_explained and -dot / n > best:
+                best, motor, share = -dot / n, k + 1, explained
+        return (best, motor, share) if motor else (0.0, 0, 0.0)

@@ -64,7 +64,7 @@ def test_streaming_matches_batch(gaps):
     stretch: a fresh start, warm-up included) and a step too short for the model's rate."""
     m = _model()
     accel, gyro, cmd, _ = _vehicle(7, 1500, weak=3, left=0.5, at=700)
-    cmd[100:103, 1] = np.nan  # missing commands read 0 in both
+    cmd[100:103, 1] = np.nan  # missing commands: skipped, a fresh start after them, in both
     t = _times(1500, gaps)
     s, k, e = torque_series(m, accel, gyro, cmd, t)
     obs = TorqueObserver(m)
@@ -76,8 +76,24 @@ def test_streaming_matches_batch(gaps):
     np.testing.assert_allclose([g[0] for g in got], s4, atol=1e-9)
     assert [g[1] for g in got] == k4.tolist()
     np.testing.assert_allclose([g[2] for g in got], e4, atol=1e-9)
-    assert obs.samples == 1500
-    assert obs.restarts == (0 if gaps is None else 1)
+    assert obs.samples == 1497
+    assert obs.restarts == (1 if gaps is None else 2)
+    assert (s[100 : 103 + warmup_samples(m)] == 0).all()
+
+
+def test_outputs_slower_than_the_imu_read_nothing():
+    """Commands held for two IMU samples (outputs at half the IMU rate) are no input for the
+    model: the score reads 0, in both forms."""
+    m = _model()
+    accel, gyro, cmd, _ = _vehicle(11, 1200, weak=2, left=0.3, at=600)
+    held = cmd.copy()
+    held[1::2] = held[0::2]
+    s, k, _ = torque_series(m, accel, gyro, held)
+    assert (s == 0).all() and (k == 0).all()
+    obs = TorqueObserver(m)
+    obs.update(_times(1200), accel, gyro, held)
+    assert obs.read() == (0.0, 0, 0.0)
+    assert torque_series(m, accel, gyro, cmd)[0][900:].min() > 0  # the same flight, not held
 
 
 def test_duplicates_and_late_samples_are_skipped():

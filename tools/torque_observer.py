@@ -42,7 +42,7 @@ def _inputs(f: FlightData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _score(args: tuple[TorqueModel, FlightData]) -> dict:
     m, f = args
-    s, k, _ = torque_series(m, *_inputs(f))
+    s, k, _ = torque_series(m, *_inputs(f), f.time_usec)
     normal = normal_rows(f)
     out = {
         "name": f"{f.campaign}/{f.name}",
