@@ -99,6 +99,11 @@ models: setup
 		--out models/outputs
 	$(BIN)/fdid gate --models models/outputs --data $(CAMPAIGNS)/train \
 		--data $(CAMPAIGNS)/train-partial --data $(CAMPAIGNS)/val-normal
+	# the torque trigger (docs/learning_experiments.md §39): the command model on the training
+	# campaigns' normal flight, its threshold on the same 48.4 h of validation flight
+	$(BIN)/fdid torque --models models/outputs --fit-data $(CAMPAIGNS)/train \
+		--fit-data $(CAMPAIGNS)/train-normal --threshold-data $(CAMPAIGNS)/val-normal \
+		--threshold-data $(CAMPAIGNS)/val-normal-b --threshold-data $(CAMPAIGNS)/val-normal-trim
 
 # The model card's evaluation: test campaigns with their own seeds (faults; 10 h of normal flight)
 evaluate: setup

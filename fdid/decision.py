@@ -105,6 +105,11 @@ class DecisionConfig:
     # "roll_pitch", the smaller of their roll and pitch moments (a yaw held for seconds, which
     # raises one spinning direction's pair, reads zero)
     trim_statistic: str = "motor"
+    # the torque trigger (fdid.torque, its model and threshold in the manifest's "torque"): its
+    # score above the threshold, with its motor, on torque_debounce_n of the latest m windows (a
+    # lost share of thrust lasts; a touchdown's jolt does not)
+    torque_debounce_n: int = 1
+    torque_debounce_m: int = 1
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
@@ -155,6 +160,8 @@ class Decider:
             self.fault_threshold is None or not 1 <= cfg.thrust_debounce_n <= cfg.thrust_debounce_m
         ):
             raise ValueError("a thrust trigger needs the fast one and 1 ≤ thrust_debounce_n ≤ m")
+        if not 1 <= cfg.torque_debounce_n <= cfg.torque_debounce_m:
+            raise ValueError("the torque trigger needs 1 ≤ torque_debounce_n ≤ torque_debounce_m")
         if self.trim_threshold is not None and not cfg.trim_tau_s > 0:
             raise ValueError("a trim trigger needs trim_tau_s > 0")
         # the trim filter runs over the whole decision, across clears (a loss does not heal)
@@ -194,6 +201,7 @@ class Decider:
         self._recent_cls: deque[tuple[bool, int]] = deque(maxlen=self.cfg.fault_debounce_m)
         self._recent_slow: deque[tuple[bool, int]] = deque(maxlen=max(1, self.cfg.slow_debounce_m))
         self._recent_thrust: deque[tuple[bool, int]] = deque(maxlen=self.cfg.thrust_debounce_m)
+        self._recent_torque: deque[tuple[bool, int]] = deque(maxlen=self.cfg.torque_debounce_m)
         self._first_above_usec = 0
         self._trigger_usec = 0
         self._above_run = 0
@@ -284,8 +292,9 @@ class Decider:
         fired_torque = False
         if self.torque_threshold is not None and torque is not None:
             t_score, t_motor, t_share = torque()
-            fired_torque = t_motor > 0 and t_score > self.torque_threshold
-            if fired_torque and self._torque_hit is None:
+            self._recent_torque.append((t_motor > 0 and t_score > self.torque_threshold, time_usec))
+            fired_torque = sum(a for a, _ in self._recent_torque) >= cfg.torque_debounce_n
+            if fired_torque and self._torque_hit is None and t_motor > 0:
                 self._torque_hit = (int(t_motor), float(t_share))
         fired = fired_ae or fired_cls or fired_trim or fired_torque
         if self.state == NORMAL:
@@ -293,9 +302,12 @@ class Decider:
                 return []
             self.state = PENDING
             self._trigger_usec = time_usec
-            recent = (*self._recent, *self._recent_cls, *self._recent_slow, *self._recent_thrust)
+            recent = (
+                *self._recent, *self._recent_cls, *self._recent_slow, *self._recent_thrust,
+                *self._recent_torque,
+            )  # fmt: skip
             firsts = [t for a, t in recent if a]
-            if fired_trim or fired_torque:
+            if fired_trim:
                 firsts.append(time_usec)
             self._first_above_usec = min(firsts)
             self._above_run = 0

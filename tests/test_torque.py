@@ -154,3 +154,43 @@ def test_models_round_trip_and_bad_ones_are_refused():
         TorqueModel(np.zeros((16, 3)), np.zeros(3), np.zeros((3, 4)))
     with pytest.raises(ValueError, match="unknown"):
         TorqueModel.from_dict({**m.to_dict(), "gain": 2})
+
+
+def _none_logp() -> np.ndarray:
+    from fdid.classes import DEFAULT_CLASSES
+
+    p = np.full(len(DEFAULT_CLASSES), 0.001)
+    none = next(i for i, c in enumerate(DEFAULT_CLASSES) if c.kind == "none")
+    p[none] = 1.0 - p.sum() + p[none]
+    return np.log(p)
+
+
+@pytest.mark.parametrize("debounce", [(1, 1), (3, 3)])
+def test_the_decision_names_a_partial_loss_by_the_torques_motor(debounce):
+    """The classifier calls every window normal; the torque's score passes its threshold from
+    window 100 on with motor 4: a partial loss of motor 4 is named once debounced. A jolt of
+    two windows (a touchdown) is named only without the debounce."""
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.decision import Decider, DecisionConfig
+
+    n, m = debounce
+    cfg = DecisionConfig(torque_debounce_n=n, torque_debounce_m=m)
+
+    def run(reads):
+        dec = Decider(1e9, DEFAULT_CLASSES, cfg, fault_threshold=1e9, torque_threshold=0.1)
+        events = []
+        for i, r in enumerate(reads):
+            events += dec.step(i * 20_000, 0.0, _none_logp, torque=lambda r=r: r)
+        return [e for e in events if e.event == "fault"]
+
+    quiet, loss = (0.02, 0, 0.0), (0.15, 4, 0.9)
+    faults = run([quiet] * 100 + [loss] * 50)
+    assert len(faults) == 1 and faults[0].kind == "partial" and faults[0].motors == (4,)
+    assert faults[0].time_usec == (100 + n - 1) * 20_000
+    assert faults[0].confidence == pytest.approx(0.9)
+    jolt = run([quiet] * 100 + [loss] * 2 + [quiet] * 50)
+    assert len(jolt) == (1 if n == 1 else 0)
+    nomotor = run([quiet] * 100 + [(0.15, 0, 0.0)] * 50)  # no single motor's pattern: nothing
+    assert nomotor == []
+    with pytest.raises(ValueError, match="torque_debounce"):
+        Decider(1.0, DEFAULT_CLASSES, DecisionConfig(torque_debounce_n=2, torque_debounce_m=1))
