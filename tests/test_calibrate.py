@@ -521,3 +521,35 @@ def test_held_out_rule_is_said_in_the_manifest(vehicle_flights, tmp_path, capsys
         assert section["stricter_thresholds"] == cal["stricter_thresholds"]
         tightened += bool(cal["stricter_thresholds"])
     assert said == tightened  # the text says which, for each bundle tightened
+
+
+def test_the_torque_trigger_is_refitted_on_the_vehicle(calibrated):
+    """The base's command model is the F450's: the calibrated outputs bundle carries one fitted
+    on the vehicle's own flights, its threshold the highest of each flight held out."""
+    base = json.loads((MODELS / "outputs" / "manifest.json").read_text())
+    if "torque" not in base:
+        pytest.skip("the shipped outputs bundle has no torque trigger")
+    out, rc = calibrated
+    assert rc == 0
+    m = json.loads((out / "outputs" / "manifest.json").read_text())
+    tq = m["torque"]
+    assert tq["model"]["coef"] != base["torque"]["model"]["coef"]  # refitted
+    assert tq["model"]["res_tau_s"] == base["torque"]["model"]["res_tau_s"]  # base's settings
+    peaks = tq["threshold_choice"]["held_out_peaks"]
+    assert len(peaks) >= 2 and tq["threshold"] == pytest.approx(max(peaks.values()))
+    report = json.loads((out / "report.json").read_text())
+    section = next(b for b in report["bundles"] if b["bundle"] == "motor-outputs")
+    assert section["torque"]["threshold"] == pytest.approx(tq["threshold"])
+    assert "torque trigger: refitted on" in (out / "report.txt").read_text()
+
+
+def test_too_few_flights_leave_no_torque_trigger(vehicle_flights):
+    from fdid.calibration.torque import fit_vehicle
+    from fdid.dataset import load_logs
+    from fdid.torque import TorqueModel
+
+    base = TorqueModel(np.zeros((16, 3)), np.ones(3), np.ones((3, 4)))
+    one = load_logs(str(next(vehicle_flights.glob("flight_*.tlog"))), 100.0, workers=1,
+                    progress=False)  # fmt: skip
+    got = fit_vehicle(base, one)
+    assert got.section is None and "at least 2 are needed" in got.reason

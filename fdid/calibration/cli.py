@@ -14,6 +14,7 @@ false-alarm rate by leaving one flight out at a time, and writes the bundle, ``r
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import shutil
@@ -176,8 +177,12 @@ def _calibrate(
     fit done again without them. Returns its report section and those flights' reasons."""
     from fdid.calibration import fit as cf
     from fdid.calibration import report as rep
+    from fdid.calibration.torque import fit_vehicle
     from fdid.calibration.write import base_entry, write_bundle
 
+    base = bundle
+    # the networks' parts are fitted without the torque trigger, refitted on its own after
+    bundle = dataclasses.replace(bundle, torque=None, torque_threshold=None)
     left: dict[str, str] = {}
     base_rule = "empirical" if rule == "held-out" else rule
     given = len(flights)
@@ -256,7 +261,13 @@ def _calibrate(
         "thresholds_below_base": below_base,
         "command": report["command"],
     }
-    write_bundle(bundle, fit, dest, calibration)
+    torque = None
+    if base.torque is not None:
+        source = base.manifest["input"].get("source", "auto")
+        torque = fit_vehicle(base.torque, [r.flight for r in runs], source)
+        if torque.section is None:
+            report["warnings"].append(f"{label} bundle: {torque.reason}")
+    write_bundle(bundle, fit, dest, calibration, None if torque is None else torque.section)
     thr = {
         "detector": bundle.threshold,
         "fast": bundle.fault_threshold,
@@ -268,6 +279,13 @@ def _calibrate(
     section["left_out"] = left
     section["stricter_thresholds"] = sorted(stricter)
     section["normalisation"] = {"chosen": chosen.name, **calibration["normalisation_candidates"]}
+    if torque is not None:
+        section["torque"] = {
+            "base_threshold": base.torque_threshold,
+            "threshold": None if torque.section is None else torque.section["threshold"],
+            "held_out_peaks": torque.peaks,
+            **({"off": torque.reason} if torque.section is None else {}),
+        }
     return section, left
 
 

@@ -144,6 +144,16 @@ def text(report: dict[str, Any]) -> str:
                 f"  --rule held-out: the stricter rule for {names} (a held-out flight went over "
                 "the empirical threshold); the flights held out again with it, below"
             )
+        tq = b.get("torque")
+        if tq and tq["threshold"] is not None:
+            peaks = tq["held_out_peaks"]
+            lines.append(
+                f"  torque trigger: refitted on the {len(peaks)} flights, threshold "
+                f"{tq['threshold']:.3f} (the highest held-out peak; base "
+                f"{tq['base_threshold']:.3f})"
+            )
+        elif tq:
+            lines.append(f"  torque trigger: off ({tq['off']})")
         if b["gate_calm_share"] is not None:
             lines.append(f"  model gate: calm on {100 * b['gate_calm_share']:.0f} % of them")
         loo = b["leave_one_out"]

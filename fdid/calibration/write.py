@@ -12,9 +12,20 @@ from fdid.bundle import MANIFEST, Bundle, sha256_file, write_derived_bundle
 from fdid.calibration.fit import Fit
 
 
-def write_bundle(base: Bundle, fit: Fit, out: Path, calibration: dict[str, Any]) -> Path:
-    """Write ``out`` (replacing a bundle there) and load it back as the daemon would."""
+def write_bundle(
+    base: Bundle,
+    fit: Fit,
+    out: Path,
+    calibration: dict[str, Any],
+    torque: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``out`` (replacing a bundle there) and load it back as the daemon would.
+    ``torque``: the vehicle's torque trigger (fdid.calibration.torque); None: the calibrated
+    bundle has none, whatever the base had."""
     m = json.loads(json.dumps(base.manifest))  # a deep copy
+    m.pop("torque", None)
+    if torque is not None:
+        m["torque"] = torque
     t = fit.thresholds
     m["normalisation"] = fit.normaliser.as_dict()
     det = m["detector"]
