@@ -41,3 +41,6 @@ decision:
   revise_confidence: 0.7
   trim_trigger: true
   trim_tau_s: 8.0
+  # the torque trigger (fdid torque, after the gate) on 2 of 2 windows (learning_experiments §39)
+  torque_debounce_n: 2
+  torque_debounce_m: 2
