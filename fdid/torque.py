@@ -40,7 +40,9 @@ import numpy as np
 YAW_DIR = (1.0, 1.0, -1.0, -1.0)  # M1, M2 spin one way, M3, M4 the other (SPEC's quad X)
 N_FEATURES = 16
 WARMUP_S = 0.1  # after a (re)start the score reads 0 this long (the derivative filters settle)
-MAX_STEP, MIN_STEP = 2.5, 0.5  # sample steps, in model periods, that keep a stretch going
+# sample steps, in model periods, that keep a stretch going: a dropped sample, or a stream at
+# another rate than the model's, restarts it (a stream at half the rate never reads)
+MAX_STEP, MIN_STEP = 1.5, 0.5
 # commands repeated from the sample before in more than HELD_MAX of the latest HELD_WINDOW
 # samples: the outputs come slower than the IMU (held for its samples), no input for the model
 HELD_WINDOW, HELD_MAX = 40, 12

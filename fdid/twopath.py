@@ -70,6 +70,13 @@ class TwoPathPipeline:
         return True
 
     @property
+    def torque_rate_hz(self) -> float | None:
+        """The rate the outputs bundle's torque trigger reads samples at (the IMU's own), which
+        the outputs are asked for at; None without one (fdid.torque)."""
+        t = self.outputs.bundle.torque
+        return None if t is None else t.rate_hz
+
+    @property
     def state(self) -> str:
         return self._active.state
 

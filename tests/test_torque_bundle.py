@@ -148,3 +148,28 @@ def test_replay_and_eval_name_the_partial_loss_at_the_same_window(
     onset_usec = flight.onset_usec or flight.time_usec[0] + 4e6
     assert onset_usec < batch[0].time_usec < onset_usec + 0.5e6  # within 500 ms of the onset
     assert batch[0].time_usec == first["time_usec"]  # the same window
+
+
+def test_the_daemon_asks_for_the_outputs_at_the_imu_rate(
+    torque_bundle: Path, tiny_bundle: Path, tmp_path: Path
+):
+    """The torque trigger reads every IMU sample with its own commands: the daemon asks the
+    vehicle for the outputs at the model's IMU rate (200 Hz), not the networks' 100 Hz grid,
+    and keeps asking while they come slower than that."""
+    from fdid.daemon import config
+    from fdid.daemon.cli_run import load_pipeline
+    from fdid.daemon.link import FakeTransport, Link
+    from fdid.daemon.service import Service
+
+    models = tmp_path / "models"
+    shutil.copytree(tiny_bundle, models)
+    shutil.copytree(torque_bundle, models / "outputs")
+    cfg = config.from_mapping({"models": str(models), "connect": "fake"})
+    pipe = load_pipeline(cfg)
+    assert pipe.torque_rate_hz == 200.0 and pipe.rate_hz == 100.0
+    t = FakeTransport("fake")
+    feed = Service(cfg, pipe, Link("fake", opener=lambda url: t)).motor_feed
+    assert feed is not None and feed.want_hz == 200.0
+    assert feed.min_rate_hz == pytest.approx(90.0)  # the networks still run from 90 Hz
+    feed._recent.extend(range(0, 1_000_001, 10_000))  # outputs at 100 Hz: slower than wanted
+    assert feed.should_request(0.0)

@@ -41,7 +41,9 @@ class MotorFeed:
     """Output messages of the vehicle in (:meth:`push`), the outputs of an IMU time out
     (:meth:`at`)."""
 
-    def __init__(self, cfg: DaemonConfig, model_rate_hz: float) -> None:
+    def __init__(
+        self, cfg: DaemonConfig, model_rate_hz: float, want_hz: float | None = None
+    ) -> None:
         self.omap = OutputMap(
             tuple(cfg.motor_outputs_channels),
             cfg.motor_outputs_pwm_min_us,
@@ -50,6 +52,9 @@ class MotorFeed:
         self.aligner = OutputAligner(cfg.motor_outputs_stale_s)
         self.min_rate_hz = 0.9 * model_rate_hz
         self.model_rate_hz = model_rate_hz
+        # the rate asked for: the model's, or a torque trigger's (fdid.torque: the IMU's own)
+        self.want_hz = float(want_hz or model_rate_hz)
+        self.request_min_hz = 0.9 * self.want_hz
         self.source: str | None = None
         self.counts: Counter[str] = Counter()
         self._recent: deque[int] = deque()  # vehicle µs of the latest accepted outputs
@@ -140,8 +145,8 @@ class MotorFeed:
         self._recent.clear()
 
     def should_request(self, now: float) -> bool:
-        """Time to ask for the outputs at the model's rate (they are missing or slow)."""
-        if self.rate_hz >= self.min_rate_hz or now < self._next_request:
+        """Time to ask for the outputs at :attr:`want_hz` (they are missing or slower)."""
+        if self.rate_hz >= self.request_min_hz or now < self._next_request:
             return False
         if self._requests >= MAX_REQUESTS:
             return False

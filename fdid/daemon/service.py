@@ -187,7 +187,8 @@ class Service:
         # the motor outputs, where a bundle reads them (fdid.twopath)
         self.motor_feed: MotorFeed | None = None
         if getattr(pipeline, "wants_outputs", False) and cfg.motor_outputs_use:
-            self.motor_feed = MotorFeed(cfg, pipeline.rate_hz)
+            torque_hz = getattr(pipeline, "torque_rate_hz", None)  # outputs at the IMU's rate
+            self.motor_feed = MotorFeed(cfg, pipeline.rate_hz, torque_hz)
         self.outputs_path: dict[str, Any] = {}  # the latest path change said (status, path)
         # the latest IMU sample while the outputs stamped with its time may still come (they
         # follow it on the link): paired and run once they are in (_release_held)
@@ -926,7 +927,7 @@ class Service:
         v = self.tracker.vehicle
         if feed is None or v is None or self.link is None or not self.cfg.motor_outputs_request:
             return
-        if feed.rate_hz >= feed.min_rate_hz:
+        if feed.rate_hz >= feed.request_min_hz:
             feed.satisfied()
             return
         if self._pending_ack is not None or self.counts["imu"] == 0 or not feed.should_request(now):
@@ -935,11 +936,11 @@ class Service:
             ACTUATOR_OUTPUT_STATUS if feed.source == "ACTUATOR_OUTPUT_STATUS" else SERVO_OUTPUT_RAW
         )
         target = (v.system_id, v.component_id)
-        interval_us = 1e6 / self.pipeline.rate_hz
+        interval_us = 1e6 / feed.want_hz
         self.link.write(
             self.outputs.command_long(target, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
         )
-        rate = round(self.pipeline.rate_hz)
+        rate = round(feed.want_hz)
         self.link.write(self.outputs.request_data_stream(target, MAV_DATA_STREAM_RC_CHANNELS, rate))
         self.counts["output_requests"] += 1
         log.info(
@@ -947,7 +948,7 @@ class Service:
             feed.rate_hz,
             v.system_id,
             OUTPUT_IDS[msg_id],
-            self.pipeline.rate_hz,
+            feed.want_hz,
         )
 
     def _on_stream_action(self, action: str, now: float) -> None:
