@@ -123,9 +123,9 @@ def test_streaming_pipeline_matches_batch_evaluation(tiny_bundle: Path, tiny_cam
     streamed: dict[int, float] = {}
     orig = pipe.decider.step
 
-    def spy(t_usec, score, classify, window=None, calm=False, ae_due=False, drop=None, cmd=None):
+    def spy(t_usec, score, classify, *rest):
         streamed[t_usec] = score
-        return orig(t_usec, score, classify, window, calm, ae_due, drop, cmd)
+        return orig(t_usec, score, classify, *rest)
 
     pipe.decider.step = spy
     for t, v in zip(series.time_usec, series.values, strict=True):
