@@ -460,6 +460,21 @@ def _from_cache(
     )
 
 
+def airborne_samples(f: FlightData, skip_s: float = 0.0) -> np.ndarray:
+    """(M,) the flight's samples in its airborne spans (past ``skip_s`` of each), before any
+    fault's onset and, where it has the motor outputs, with all four commands: the normal
+    flight a command model is fitted and thresholded on (fdid torque, fdid calibrate)."""
+    t = f.time_usec
+    m = np.zeros(len(t), bool)
+    for a, b in f.airborne_spans():
+        m |= (t >= a + skip_s * 1e6) & (t < (np.inf if b is None else b))
+    if f.onset_usec is not None:
+        m &= t < f.onset_usec
+    if f.outputs is not None:
+        m &= ~np.isnan(f.outputs).any(axis=1)
+    return m
+
+
 def at_rate(flight: FlightData, rate_hz: float, source: str = "auto") -> FlightData:
     """The same recording on another grid (decoded once, cached beside the others): the torque
     observer's samples at the IMU's own rate beside the bundle's grid (fdid.torque)."""

@@ -16,9 +16,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from fdid.dataset import FlightData, at_rate
+from fdid.dataset import FlightData, airborne_samples, at_rate
 from fdid.torque import TorqueModel, fit, torque_series
 
 log = logging.getLogger(__name__)
@@ -32,16 +30,6 @@ class TorqueFit:
     section: dict[str, Any] | None  # the manifest's "torque", None: no trigger
     reason: str = ""
     peaks: dict[str, float] = field(default_factory=dict)  # each flight's held-out peak
-
-
-def _airborne(f: FlightData, skip_s: float) -> np.ndarray:
-    t = f.time_usec
-    m = np.zeros(len(t), bool)
-    for a, b in f.airborne_spans():
-        m |= (t >= a + skip_s * 1e6) & (t < (np.inf if b is None else b))
-    if f.outputs is not None:
-        m &= ~np.isnan(f.outputs).any(axis=1)
-    return m
 
 
 def _settings(m: TorqueModel) -> dict[str, float]:
@@ -59,20 +47,24 @@ def fit_vehicle(base: TorqueModel, flights: list[FlightData], source: str = "aut
     if rates and rates != [round(rate)]:
         return TorqueFit(None, f"the flights' IMU rate is {rates} Hz, the torque model's "
                          f"{rate:g} Hz: no torque trigger")  # fmt: skip
-    own = [f for f in own if f.outputs is not None and _airborne(f, SKIP_S).sum() > 10 * rate]
+    own = [
+        f for f in own if f.outputs is not None and airborne_samples(f, SKIP_S).sum() > 10 * rate
+    ]
     if len(own) < 2:
         return TorqueFit(
             None,
             f"{len(own)} flight(s) with motor outputs and 10 s of airborne "
             "flight: at least 2 are needed to place the torque threshold held out",
         )
-    parts = [(f.values[:, 0:3], f.values[:, 3:6], f.outputs, _airborne(f, SKIP_S)) for f in own]
+    parts = [
+        (f.values[:, 0:3], f.values[:, 3:6], f.outputs, airborne_samples(f, SKIP_S)) for f in own
+    ]
     settings = _settings(base)
     peaks: dict[str, float] = {}
     for i, f in enumerate(own):
         m = fit(parts[:i] + parts[i + 1 :], **settings)
         s, _, _ = torque_series(m, *parts[i][:3], f.time_usec)
-        peaks[f.name] = float(s[_airborne(f, 0.0)].max())
+        peaks[f.name] = float(s[airborne_samples(f)].max())
     threshold = max(peaks.values())
     if not threshold > 0:
         return TorqueFit(None, "the held-out scores are all 0: no torque threshold", peaks)

@@ -85,26 +85,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
 
 
-def airborne_mask(f, skip_s: float = 0.0) -> np.ndarray:
-    """(M,) the samples in the recording's airborne spans (past ``skip_s`` of each), before any
-    fault's onset."""
-    t = f.time_usec
-    m = np.zeros(len(t), bool)
-    for a, b in f.airborne_spans():
-        m |= (t >= a + skip_s * 1e6) & (t < (np.inf if b is None else b))
-    if f.onset_usec is not None:
-        m &= t < f.onset_usec
-    return m
-
-
 def _peak(args) -> tuple[str, float, float]:
+    from fdid.dataset import airborne_samples
     from fdid.torque import torque_series
 
     model, f = args
     if f.outputs is None:
         return f.name, 0.0, 0.0
     s, _, _ = torque_series(model, f.values[:, 0:3], f.values[:, 3:6], f.outputs, f.time_usec)
-    m = airborne_mask(f)
+    m = airborne_samples(f)
     hours = float(m.sum()) / model.rate_hz / 3600.0
     return f"{f.campaign}/{f.name}", float(s[m].max()) if m.any() else 0.0, hours
 
@@ -121,7 +110,7 @@ def _check_rate(flights, rate: float) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fdid.bundle import MANIFEST, load_bundle, write_derived_bundle
-    from fdid.dataset import load_campaign
+    from fdid.dataset import airborne_samples, load_campaign
     from fdid.torque import fit
 
     t0 = time.monotonic()
@@ -146,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         model = fit(
             [
-                (f.values[:, 0:3], f.values[:, 3:6], f.outputs, airborne_mask(f, SKIP_S))
+                (f.values[:, 0:3], f.values[:, 3:6], f.outputs, airborne_samples(f, SKIP_S))
                 for f in fit_flights
             ],
             rate_hz=rate,
