@@ -234,8 +234,8 @@ def torque_series(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M,) score, motor, explained share after each sample, as :class:`TorqueObserver` gives
     them sample by sample: restarted where ``time_usec``, if given, breaks the stretch and after
-    a sample with a missing command (which reads 0), 0 while warming up and while the commands
-    are held (:data:`HELD_MAX`)."""
+    a sample with a missing command (skipped: its score is 0); 0 while warming up and while the
+    commands are held (:data:`HELD_MAX`)."""
     cmd = np.asarray(cmd, np.float64)
     n = len(accel)
     seg = np.zeros(n, np.int64) if time_usec is None else stretches(time_usec, m.rate_hz)
