@@ -26,6 +26,14 @@ ACCEL_Z, OUTPUTS = 2, (9, 10, 11, 12)  # the channels it reads (fdid.windows.CHA
 _FLOOR = 1e-3  # ratios and thrust shares are kept above this (a motor at spin-min, a free fall)
 
 
+def motor_thrust(commands: np.ndarray, expo: float, spin_min: float, spin_max: float) -> np.ndarray:
+    """(..., M) commands 0..1 of the PWM range → (..., M) each motor's thrust in shares of its
+    full thrust, by the inverse of ArduPilot's curve (``MOT_THST_EXPO``, ``MOT_SPIN_MIN``,
+    ``MOT_SPIN_MAX``)."""
+    x = np.clip((commands - spin_min) / (spin_max - spin_min), 0.0, 1.0)
+    return (1.0 - expo) * x + expo * x * x
+
+
 @dataclass(frozen=True)
 class ThrustDrop:
     """How the drop is computed (the training vehicle's thrust curve and rotor lag)."""
@@ -53,9 +61,7 @@ class ThrustDrop:
     def thrust(self, commands: np.ndarray) -> np.ndarray:
         """(..., M) commands 0..1 of the PWM range → (...) the summed thrust, in shares of one
         motor's full thrust, by the inverse of ArduPilot's curve."""
-        x = np.clip((commands - self.spin_min) / (self.spin_max - self.spin_min), 0.0, 1.0)
-        e = self.expo
-        return ((1.0 - e) * x + e * x * x).sum(axis=-1)
+        return motor_thrust(commands, self.expo, self.spin_min, self.spin_max).sum(axis=-1)
 
     def lag_weights(self, window: int, rate_hz: float) -> np.ndarray:
         """(window, window) W with ``lag = thrust @ W.T``: row k weighs rows 0..k as the

@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fdid.thrust import ThrustDrop, motor_thrust
+
 YAW_DIR = (1.0, 1.0, -1.0, -1.0)  # M1, M2 spin one way, M3, M4 the other (SPEC's quad X)
 N_FEATURES = 16
 WARMUP_S = 0.1  # after a (re)start the score reads 0 this long (the derivative filters settle)
@@ -60,9 +62,9 @@ class TorqueModel:
     tau_s: float = 0.02
     res_tau_s: float = 0.3
     min_explained: float = 0.7
-    expo: float = 0.65
-    spin_min: float = 0.05
-    spin_max: float = 0.95
+    expo: float = ThrustDrop.expo  # the training vehicle's thrust curve, as the thrust drop's
+    spin_min: float = ThrustDrop.spin_min
+    spin_max: float = ThrustDrop.spin_max
     rows: int = 0  # how many samples it was fitted on
     extra: dict = field(default_factory=dict, compare=False)
 
@@ -143,8 +145,7 @@ def _ramp_lag_s(tau_s: float, rate_hz: float) -> float:
 
 def _curve(m: TorqueModel, cmd: np.ndarray) -> np.ndarray:
     """Commands 0..1 of the PWM range → each motor's thrust in shares of its full thrust."""
-    x = np.clip((cmd - m.spin_min) / (m.spin_max - m.spin_min), 0.0, 1.0)
-    return (1.0 - m.expo) * x + m.expo * x * x
+    return motor_thrust(cmd, m.expo, m.spin_min, m.spin_max)
 
 
 def _lfilter(x: np.ndarray, a: float) -> np.ndarray:

@@ -21,19 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fdid.dataset import FlightData, load_campaign
+from fdid.dataset import FlightData, airborne_samples, load_campaign
 from fdid.torque import TorqueModel, fit, torque_series
-
-
-def normal_rows(f: FlightData, skip_s: float = 1.0) -> np.ndarray:
-    """(M,) airborne samples past each span's first skip_s, before any onset."""
-    t = f.time_usec
-    m = np.zeros(len(t), bool)
-    for a, b in f.airborne_spans():  # vehicle µs
-        m |= (t >= a + skip_s * 1e6) & (t < (np.inf if b is None else b))
-    if f.onset_usec is not None:
-        m &= t < f.onset_usec
-    return m
 
 
 def _inputs(f: FlightData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,7 +32,7 @@ def _inputs(f: FlightData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _score(args: tuple[TorqueModel, FlightData]) -> dict:
     m, f = args
     s, k, _ = torque_series(m, *_inputs(f), f.time_usec)
-    normal = normal_rows(f)
+    normal = airborne_samples(f)
     out = {
         "name": f"{f.campaign}/{f.name}",
         "peak": float(s[normal].max()) if normal.any() else 0.0,
@@ -90,7 +79,7 @@ def main() -> None:
     a = p.parse_args()
     fl = _load(a.fit, a.rate)
     m = fit(
-        [(*_inputs(f), normal_rows(f)) for f in fl],
+        [(*_inputs(f), airborne_samples(f, 1.0)) for f in fl],
         rate_hz=a.rate,
         rotor_tau_s=a.rotor_tau,
         tau_s=a.tau,
