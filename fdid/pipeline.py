@@ -157,6 +157,11 @@ class Pipeline:
         return self._rows >= self.bundle.window
 
     @property
+    def window_period_s(self) -> float:
+        """Vehicle seconds from one window's end to the next."""
+        return self.bundle.stride / self.bundle.rate_hz
+
+    @property
     def fresh_s(self) -> float:
         """Seconds of fresh data the first window after a gap reads."""
         return self._min_rows / self.bundle.rate_hz
@@ -181,6 +186,7 @@ class Pipeline:
         self._rows = 0  # grid rows since the start or the last gap
         self._generation = self.resampler.generation
         self._since_window = -1  # -1 until the first window since the start or the last gap
+        self.window_usec: int | None = None  # the latest window's end reached (run or not)
         self._last_score: float | None = None
         self._skipped: tuple[int, int] | None = None  # the window the latest push did not run
         # the motor commands' columns, for a bundle with the trim trigger (fdid.trim)
@@ -230,6 +236,7 @@ class Pipeline:
             if k % b.stride:
                 continue
             self._since_window = 0
+            self.window_usec = t_usec
             if infer:
                 events.extend(self._window(t_usec, k // b.stride))
             else:

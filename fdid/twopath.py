@@ -58,6 +58,16 @@ class TwoPathPipeline:
         return self.imu.rate_hz
 
     @property
+    def window_usec(self) -> int | None:
+        """The latest window's end either path has reached."""
+        ends = [t for t in (self.imu.window_usec, self.outputs.window_usec) if t is not None]
+        return max(ends) if ends else None
+
+    @property
+    def window_period_s(self) -> float:
+        return self._active.window_period_s
+
+    @property
     def fresh_s(self) -> float:
         return max(self.imu.fresh_s, self.outputs.fresh_s)
 

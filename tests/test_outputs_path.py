@@ -297,6 +297,9 @@ def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(ti
     assert svc.counts["output_requests"] >= 1
     assert svc.pipeline.path == "outputs", f"outputs path never in use; {sim.stderr.read()}"
     assert svc.motor_feed.rate_hz > 90
+    # read at the windows' pace (fdid.daemon.pacer), with nothing lost to it
+    assert svc.pacer is not None and svc.pacer.counts["slept"] > 0
+    assert svc.scanner.stats.bad_total() == 0 and svc.counts["outputs_rejected"] == 0
     said = [
         e.detail["outputs"]["status"] for e in svc.events if e.detail.get("status") == "outputs"
     ]

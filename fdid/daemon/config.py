@@ -49,6 +49,7 @@ class DaemonConfig:
     reconnect_min_s: float = 0.5  # first back-off after a lost link
     reconnect_max_s: float = 30.0  # longest back-off
     udp_rcvbuf_bytes: int = 4 * 1024 * 1024  # socket receive buffer (absorbs bursts and floods)
+    pace_reads: bool = True  # sleep between the models' windows, read what came meanwhile
     max_peers: int = 8  # udpin: senders of a valid frame replied to (the least recent dropped)
     # MAVLink 2 signing (YAML: a ``signing:`` mapping with key_file, require, link_id)
     signing_key_file: str | None = None  # 32 bytes or 64 hex digits, readable by its owner only
@@ -183,6 +184,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "reconnect_min_s": ("float",),
     "reconnect_max_s": ("float",),
     "udp_rcvbuf_bytes": ("int",),
+    "pace_reads": ("bool",),
     "max_peers": ("int",),
     "signing_key_file": ("str", "none"),
     "signing_require": ("bool",),

@@ -40,6 +40,7 @@ from fdid.daemon.outputs import (
     Outputs,
     statustext,
 )
+from fdid.daemon.pacer import ReadPacer
 from fdid.daemon.poller import Poller
 from fdid.daemon.statefile import Learnt, StateFile
 from fdid.daemon.vehicle import ImuSelector, StreamMonitor, VehicleTracker
@@ -109,6 +110,12 @@ class PipelineLike(Protocol):
 
     @property
     def stats(self) -> dict[str, int]: ...
+
+    @property
+    def window_usec(self) -> int | None: ...  # the latest window's end reached
+
+    @property
+    def window_period_s(self) -> float: ...  # vehicle seconds between two windows
 
     def push(self, sample: ImuSample) -> list[Event]: ...
 
@@ -243,6 +250,7 @@ class Service:
         self._next_error_log = 0.0
         self._status_words = ""
         self._poller: Poller | None = None  # the live loop's, made by run()
+        self.pacer = ReadPacer() if cfg.pace_reads else None  # the live loop's wake-ups
         self._next_status = 0.0
 
     # --- input -------------------------------------------------------------------------------
@@ -1099,6 +1107,12 @@ class Service:
         # (late by a gap between datagrams at most), and a timer wake-up between two bursts of
         # IMU costs a context switch
         timeout = HOLD_MAX_S if self._held is not None else TICK_S
+        pacer = self.pacer if self._held is None else None
+        if pacer is not None and fds:
+            pause = pacer.sleep_s(clock())
+            if pause > 0:  # until the next window's data should be here (fdid.daemon.pacer)
+                time.sleep(pause)
+        waited_from = clock()
         if fds:
             if self._poller is None:
                 self._poller = Poller()
@@ -1112,6 +1126,7 @@ class Service:
             time.sleep(timeout)
             readable = []
         now = clock()
+        chunks_read = 0
         for fd in readable:
             lk = fds.get(fd)
             if lk is None:
@@ -1120,6 +1135,7 @@ class Service:
             if lk is not self.link:
                 self.counts["alert_link_bytes"] += sum(len(c) for c in chunks)
                 continue
+            chunks_read += len(chunks)
             datagram = lk.datagram
             stats = self.scanner.stats
             for i, chunk in enumerate(chunks):
@@ -1135,6 +1151,9 @@ class Service:
                         log.exception("internal error while handling input (continuing)")
             if not lk.is_open:
                 self.scanner.reset()
+        if self.pacer is not None and chunks_read:
+            p = self.pipeline
+            self.pacer.done(now, now - waited_from, p.window_usec, p.window_period_s, chunks_read)
 
     def close(self) -> None:
         """Flush and close: alert log, links, notifier; log a summary."""

@@ -27,6 +27,8 @@ class FakePipeline:
     resets: int = 0
     state: str = "filling"
     channels: tuple[int, ...] | None = None  # what the models read; None: all nine
+    window_usec: int | None = None  # no windows: the daemon's pacer never sleeps
+    window_period_s: float = 0.02
 
     def push(self, sample: ImuSample) -> list[Event]:
         self.samples.append(sample)
