@@ -237,6 +237,21 @@ def torque_series(
     them sample by sample: restarted where ``time_usec``, if given, breaks the stretch and after
     a sample with a missing command (skipped: its score is 0); 0 while warming up and while the
     commands are held (:data:`HELD_MAX`)."""
+    r, off = residual_series(m, accel, gyro, cmd, time_usec)
+    score, motor, share = m.read(r)
+    score[off], motor[off], share[off] = 0.0, 0, 0.0
+    return score, motor, share
+
+
+def residual_series(
+    m: TorqueModel,
+    accel: np.ndarray,
+    gyro: np.ndarray,
+    cmd: np.ndarray,
+    time_usec: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) the whitened, low-passed residual after each sample and (M,) where it reads
+    nothing (warming up, commands held or missing), restarted as :func:`torque_series` says."""
     cmd = np.asarray(cmd, np.float64)
     n = len(accel)
     seg = np.zeros(n, np.int64) if time_usec is None else stretches(time_usec, m.rate_hz)
@@ -259,9 +274,7 @@ def torque_series(
         cs = np.cumsum(rep)
         held = cs - np.concatenate([np.zeros(HELD_WINDOW, np.int64), cs[:-HELD_WINDOW]])[: len(cs)]
         off[s0:s1] |= held > HELD_MAX
-    score, motor, share = m.read(r)
-    score[off], motor[off], share[off] = 0.0, 0, 0.0
-    return score, motor, share
+    return r, off
 
 
 def _runs(seg: np.ndarray) -> list[tuple[int, int]]:
