@@ -94,6 +94,11 @@ reconnect_max_s: 30.0
 # UDP receive buffer in bytes (absorbs bursts and floods of other traffic).
 udp_rcvbuf_bytes: 4194304
 
+# Wake once a model window, not once a datagram: between two windows sleep until the data that
+# completes the next one should have come (learnt from its arrivals), then read what the kernel
+# kept. false: wake on every datagram (docs/daemon.md, "Reading at the models' pace").
+pace_reads: true
+
 # udpin: links reply (heartbeat, alerts) to the senders of a valid MAVLink frame, at most this
 # many; the one heard from longest ago is dropped first.
 max_peers: 8
