@@ -23,7 +23,7 @@ from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.hover import HoverConfig
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
-from fdid.torque import TorqueModel, at_windows, torque_series
+from fdid.torque import TorqueModel, at_windows, class_directions, residual_series
 from fdid.trim import STATISTICS as TRIM_STATISTICS
 from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices, command_columns, reads_hover
@@ -86,23 +86,25 @@ class Bundle:
 
     def torques(
         self, samples: FlightData, window_end_usec: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The torque trigger's (score, motor, share) each window reads (fdid.torque), from the
-        flight's samples at the model's rate (:func:`fdid.dataset.at_rate`); None for a bundle
-        without it."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The torque trigger's (score, motor, share) each window reads (fdid.torque), and the
+        (N, 3) residual it read (zeros where it reads nothing), from the flight's samples at
+        the model's rate (:func:`fdid.dataset.at_rate`); None for a bundle without it."""
         if self.torque is None:
             return None
+        n = len(window_end_usec)
         if samples.outputs is None:
-            z = np.zeros(len(window_end_usec))
-            return z, z.astype(np.int64), z
-        series = torque_series(
-            self.torque,
-            samples.values[:, 0:3],
-            samples.values[:, 3:6],
-            samples.outputs,
-            samples.time_usec,
-        )
-        return tuple(at_windows(samples.time_usec, v, window_end_usec) for v in series)  # type: ignore[return-value]
+            z = np.zeros(n)
+            return z, z.astype(np.int64), z, np.zeros((n, 3))
+        inputs = (samples.values[:, 0:3], samples.values[:, 3:6], samples.outputs)
+        r, off = residual_series(self.torque, *inputs, samples.time_usec)
+        score, motor, share = self.torque.read(r)
+        score[off], motor[off], share[off] = 0.0, 0, 0.0
+        r[off] = 0.0
+        t = samples.time_usec
+        out = [at_windows(t, v, window_end_usec) for v in (score, motor, share)]
+        cols = [at_windows(t, r[:, i], window_end_usec) for i in range(3)]
+        return out[0], out[1], out[2], np.column_stack(cols).reshape(n, 3)
 
     @property
     def trim_columns(self) -> list[int]:
@@ -158,6 +160,11 @@ class Bundle:
             trim_threshold=self.trim_threshold,
             rate_hz=self.rate_hz,
             torque_threshold=self.torque_threshold,
+            torque_directions=(
+                None
+                if self.torque is None
+                else class_directions(self.torque, [c.motors for c in self.classes])
+            ),
         )
 
     def errors(self, windows: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ in where scores and class probabilities come from (live ONNX calls or precompute
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -34,6 +35,7 @@ from scipy.special import logsumexp
 from fdid.classes import FaultClass
 from fdid.events import Event
 from fdid.thrust import ThrustDrop
+from fdid.torque import weigh_faults
 from fdid.trim import TrimFilter
 
 
@@ -110,6 +112,10 @@ class DecisionConfig:
     # lost share of thrust lasts; a touchdown's jolt does not)
     torque_debounce_n: int = 1
     torque_debounce_m: int = 1
+    # the torque's residual in the naming (fdid.torque.weigh_faults): each fault class's
+    # probability times exp(-torque_naming × how much of the residual it leaves unexplained),
+    # within the classifier's total for the faults; 0: the classifier alone names
+    torque_naming: float = 0.0
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
@@ -140,6 +146,7 @@ class Decider:
         trim_threshold: float | None = None,
         rate_hz: float = 100.0,
         torque_threshold: float | None = None,
+        torque_directions: np.ndarray | None = None,
     ) -> None:
         self.threshold = float(threshold)
         self.torque_threshold = None if torque_threshold is None else float(torque_threshold)
@@ -162,6 +169,15 @@ class Decider:
             raise ValueError("a thrust trigger needs the fast one and 1 ≤ thrust_debounce_n ≤ m")
         if not 1 <= cfg.torque_debounce_n <= cfg.torque_debounce_m:
             raise ValueError("the torque trigger needs 1 ≤ torque_debounce_n ≤ torque_debounce_m")
+        tn = cfg.torque_naming
+        if isinstance(tn, bool) or not isinstance(tn, int | float) or not 0 <= tn < math.inf:
+            raise ValueError("torque_naming must be a number ≥ 0")
+        # each class's residual direction (fdid.torque.class_directions), for torque_naming
+        self._torque_dirs = None
+        if torque_directions is not None and tn > 0 and self._none is not None:
+            self._torque_dirs = np.asarray(torque_directions, np.float64)
+            if self._torque_dirs.shape != (len(classes), 3):
+                raise ValueError("torque_directions needs one (3,) direction per class")
         if self.trim_threshold is not None and not cfg.trim_tau_s > 0:
             raise ValueError("a trim trigger needs trim_tau_s > 0")
         # the trim filter runs over the whole decision, across clears (a loss does not heal)
@@ -217,6 +233,7 @@ class Decider:
         self._named_span: tuple[tuple[int, int], FaultClass] | None = None  # the namer's verdict
         self._trim_hit: tuple[int, float] | None = None  # the trim trigger: (motor, confidence)
         self._torque_hit: tuple[int, float] | None = None  # the torque trigger: (motor, share)
+        self._torque_r: Any = None  # the residual the torque read on the latest window
 
     def step(
         self,
@@ -228,7 +245,7 @@ class Decider:
         ae_due: bool = False,
         drop: Callable[[], float] | None = None,
         commands: Callable[[], np.ndarray] | None = None,
-        torque: Callable[[], tuple[float, int, float]] | None = None,
+        torque: Callable[[], tuple[Any, ...]] | None = None,
     ) -> list[Event]:
         """One window: its end time (vehicle µs), its anomaly score (None on the windows the
         autoencoder skips, see ``detector_every``: its debounce then stands as it was), a
@@ -253,7 +270,9 @@ class Decider:
         ``torque``: a function giving the unexplained torque's score, its motor (0: none) and
         the share of the residual that motor explains after the window's last sample
         (:mod:`fdid.torque`), asked on every window when the bundle has the torque trigger. Like
-        the trim's, its motor names a partial loss where the classifier names nothing."""
+        the trim's, its motor names a partial loss where the classifier names nothing. A fourth
+        element, the (3,) residual it read (None: nothing), weighs the classifier's fault
+        classes when they name (``torque_naming``)."""
         cfg = self.cfg
         if score is not None:
             self._score = float(score)
@@ -291,7 +310,9 @@ class Decider:
                 self._trim_hit = (self.trim.motor, self.trim.confidence)
         fired_torque = False
         if self.torque_threshold is not None and torque is not None:
-            t_score, t_motor, t_share = torque()
+            reading = torque()
+            t_score, t_motor, t_share = reading[:3]
+            self._torque_r = reading[3] if len(reading) > 3 else None
             self._recent_torque.append((t_motor > 0 and t_score > self.torque_threshold, time_usec))
             fired_torque = sum(a for a, _ in self._recent_torque) >= cfg.torque_debounce_n
             if fired_torque and self._torque_hit is None and t_motor > 0:
@@ -322,6 +343,10 @@ class Decider:
             self._probs.append(p)
         if self._probs and (within or not self._alerted):
             mean = np.mean(self._probs, axis=0)
+            if self._torque_dirs is not None and self._torque_r is not None:
+                mean = weigh_faults(
+                    mean, self._torque_r, self._torque_dirs, cfg.torque_naming, self._none
+                )
             best = int(np.argmax(mean))
             conf = float(mean[best])
             cls = self.classes[best]

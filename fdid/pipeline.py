@@ -299,7 +299,7 @@ class Pipeline:
         if self._trim_cols is not None:
             fresh = min(b.stride, self._rows)  # after a gap: only the fresh rows, never the pad
             commands = lambda: rows[-fresh:, self._trim_cols]  # noqa: E731
-        torque = self.torque.read if self.torque is not None else None
+        torque = self.torque.reading if self.torque is not None else None
         events = self.decider.step(
             t_usec, score, classify, x, calm, due, drop, commands, torque
         )  # x: the namer's handle

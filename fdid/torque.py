@@ -133,6 +133,46 @@ class TorqueModel:
         return score, np.where(found, k + 1, 0), np.where(found, share, 0.0)
 
 
+def class_directions(m: TorqueModel, motor_sets: list[tuple[int, ...]]) -> np.ndarray:
+    """(n, 3) the whitened residual a loss of each set of motors leaves per unit of lost thrust
+    share: minus the sum of their patterns (an empty set, "none": zeros; a partial loss of a
+    motor: that motor's, as a full loss of it; four motors: nearly zero, they cancel)."""
+    a = m.whitened_patterns()
+    rows = [-a[:, [k - 1 for k in s]].sum(axis=1) if s else np.zeros(3) for s in motor_sets]
+    return np.array(rows, np.float64).reshape(len(motor_sets), 3)
+
+
+def class_misfit(r: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(3,) residual, (n, 3) directions → (n,) the least |r − δ·d|² over a lost share δ in
+    0..1: how much of the residual each class leaves unexplained (|r|² for "none")."""
+    r = np.asarray(r, np.float64)
+    d = np.asarray(directions, np.float64)
+    nn = (d * d).sum(axis=1)
+    dots = d @ r
+    delta = np.clip(np.divide(dots, nn, out=np.zeros(len(d)), where=nn > 1e-12), 0.0, 1.0)
+    res = r[None, :] - delta[:, None] * d
+    return (res * res).sum(axis=1)
+
+
+def weigh_faults(
+    p: np.ndarray, r: np.ndarray, directions: np.ndarray, weight: float, none_index: int
+) -> np.ndarray:
+    """The classifier's (n,) class probabilities with its fault classes weighed by how well each
+    explains the residual ``r``: p_c · exp(−weight · (misfit_c − the least misfit)), scaled
+    back to the fault classes' own total. P(none), and with it whether there is a fault, stays
+    the classifier's; the residual only says which."""
+    p = np.asarray(p, np.float64)
+    mis = class_misfit(r, directions)
+    fault = np.ones(len(p), bool)
+    fault[none_index] = False
+    w = np.exp(-weight * (mis - mis[fault].min()))
+    q = p.copy()
+    total, weighed = p[fault].sum(), (p * w)[fault].sum()
+    if total > 0 and weighed > 0:
+        q[fault] = p[fault] * w[fault] * (total / weighed)
+    return q
+
+
 def _alpha(tau_s: float, rate_hz: float) -> float:
     return 1.0 - math.exp(-1.0 / (rate_hz * tau_s))
 
@@ -415,6 +455,12 @@ class TorqueObserver:
     @property
     def residual(self) -> np.ndarray:
         return np.array(self._r)
+
+    def reading(self) -> tuple[float, int, float, tuple[float, float, float] | None]:
+        """:meth:`read` and the residual it read (None while it reads nothing)."""
+        score, motor, share = self.read()
+        off = self._n <= self._warmup or self._held_n > HELD_MAX
+        return score, motor, share, None if off else (self._r[0], self._r[1], self._r[2])
 
     def read(self) -> tuple[float, int, float]:
         """The score, its motor (0: none) and the share it explains, after the latest sample

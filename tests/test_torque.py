@@ -194,3 +194,90 @@ def test_the_decision_names_a_partial_loss_by_the_torques_motor(debounce):
     assert nomotor == []
     with pytest.raises(ValueError, match="torque_debounce"):
         Decider(1.0, DEFAULT_CLASSES, DecisionConfig(torque_debounce_n=2, torque_debounce_m=1))
+
+
+def _pattern_model() -> TorqueModel:
+    return TorqueModel(np.zeros((16, 3)), np.ones(3), PATTERN)
+
+
+def test_each_class_explains_the_residual_its_own_loss_leaves():
+    """A residual left by a loss of a set of motors (δ of their thrust) is explained fully by
+    that set's class and by no class of another direction; "none" leaves all of it."""
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.torque import class_directions, class_misfit
+
+    d = class_directions(_pattern_model(), [c.motors for c in DEFAULT_CLASSES])
+    names = [c.name for c in DEFAULT_CLASSES]
+    np.testing.assert_allclose(d[names.index("none")], 0.0)
+    np.testing.assert_allclose(d[names.index("P3")], d[names.index("M3")])
+    for label in ("M1", "M2+4", "M1+2", "M2+3+4"):
+        r = 0.6 * d[names.index(label)]
+        mis = class_misfit(r, d)
+        assert mis[names.index(label)] == pytest.approx(0.0, abs=1e-9)
+        assert mis[names.index("none")] == pytest.approx(float(r @ r))
+        others = [i for i, n in enumerate(names) if not np.allclose(d[i], d[names.index(label)])]
+        assert mis[others].min() > 0.01 * float(r @ r)
+    # beyond a full loss (δ ≤ 1) the class no longer explains all of it
+    r = 2.0 * d[names.index("M1")]
+    assert class_misfit(r, d)[names.index("M1")] == pytest.approx(float(d[1] @ d[1]))
+
+
+def test_the_residual_reweighs_the_faults_and_leaves_none_alone():
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.torque import class_directions, weigh_faults
+
+    d = class_directions(_pattern_model(), [c.motors for c in DEFAULT_CLASSES])
+    names = [c.name for c in DEFAULT_CLASSES]
+    none = names.index("none")
+    p = np.full(len(names), 0.01)
+    p[none], p[names.index("M1+2")], p[names.index("M1")] = 0.2, 0.4, 0.22
+    p /= p.sum()
+    r = 0.3 * d[names.index("M1")]
+    q = weigh_faults(p, r, d, 0.05, none)
+    assert q[none] == pytest.approx(p[none]) and q.sum() == pytest.approx(1.0)
+    assert q.argmax() == names.index("M1")  # the pair explains little of motor 1's residual
+    np.testing.assert_allclose(weigh_faults(p, r, d, 0.0, none), p)  # no weight: as it was
+    np.testing.assert_allclose(weigh_faults(p, np.zeros(3), d, 0.05, none), p)  # no residual
+
+
+def test_the_decision_names_with_the_residual_when_asked():
+    """The classifier leans to M1+2 over M1 on every window after a trigger; the torque's
+    residual is motor 1's: with torque_naming the alert names M1, without it M1+2."""
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.decision import Decider, DecisionConfig
+    from fdid.torque import class_directions
+
+    names = [c.name for c in DEFAULT_CLASSES]
+    d = class_directions(_pattern_model(), [c.motors for c in DEFAULT_CLASSES])
+    p = np.full(len(names), 0.005)
+    p[names.index("M1+2")], p[names.index("M1")] = 0.6, 0.3
+    p[names.index("none")] = 1.0 - p.sum() + p[names.index("none")]
+    loss = np.log(p)
+    r = tuple(0.3 * d[names.index("M1")])
+
+    def first_fault(weight):
+        cfg = DecisionConfig(torque_naming=weight, min_confidence=0.5)
+        dec = Decider(1e9, DEFAULT_CLASSES, cfg, fault_threshold=1.0, torque_threshold=1e9,
+                      torque_directions=d)  # fmt: skip
+        for i in range(20):
+            logp = _none_logp() if i < 10 else loss
+            for e in dec.step(i * 20_000, 0.0, lambda lp=logp: lp, torque=lambda: (0, 0, 0, r)):
+                if e.event == "fault":
+                    return e.motors
+        return None
+
+    assert first_fault(0.0) == (1, 2)
+    assert first_fault(0.05) == (1,)
+    with pytest.raises(ValueError, match="torque_naming"):
+        Decider(1.0, DEFAULT_CLASSES, DecisionConfig(torque_naming=-1.0))
+
+
+def test_the_observer_gives_the_residual_it_read():
+    m = _model()
+    obs = TorqueObserver(m)
+    accel, gyro, cmd, _ = _vehicle(5, 400, weak=2, left=0.5, at=200)
+    assert obs.reading()[3] is None  # nothing read yet
+    obs.update(_times(400), accel, gyro, cmd)
+    score, motor, share, r = obs.reading()
+    assert (score, motor, share) == obs.read()
+    np.testing.assert_allclose(r, obs.residual)

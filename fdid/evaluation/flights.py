@@ -136,7 +136,8 @@ def evaluate_flight(
             int(t[i]), s, lambda i=i: logp[i], i, bool(calm[i]), due, lambda i=i: drops[i],
             lambda i=i: commands[i],
             None if torques is None else (
-                lambda i=i: (float(torques[0][i]), int(torques[1][i]), float(torques[2][i]))),
+                lambda i=i: (float(torques[0][i]), int(torques[1][i]), float(torques[2][i]),
+                             torques[3][i])),
         )  # fmt: skip
         if span_of[i] < 0:
             continue  # held, as the daemon holds them
