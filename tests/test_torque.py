@@ -13,6 +13,7 @@ from fdid.torque import (
     _lfilter,
     at_windows,
     fit,
+    residual_series,
     torque_series,
     warmup_samples,
 )
@@ -68,11 +69,15 @@ def test_streaming_matches_batch(gaps):
     t = _times(1500, gaps)
     s, k, e = torque_series(m, accel, gyro, cmd, t)
     obs = TorqueObserver(m)
-    got = []
+    got, resid = [], []
     for a in range(0, 1500, 4):  # a window's new samples at a time
         obs.update(t[a : a + 4], accel[a : a + 4], gyro[a : a + 4], cmd[a : a + 4])
         got.append(obs.read())
+        resid.append(obs.reading()[3] or (0.0, 0.0, 0.0))
     s4, k4, e4 = s[3::4], k[3::4], e[3::4]
+    r, off = residual_series(m, accel, gyro, cmd, t)  # the residual the naming weighs with
+    r[off] = 0.0
+    np.testing.assert_allclose(resid, r[3::4], atol=1e-9)
     np.testing.assert_allclose([g[0] for g in got], s4, atol=1e-9)
     assert [g[1] for g in got] == k4.tolist()
     np.testing.assert_allclose([g[2] for g in got], e4, atol=1e-9)
