@@ -116,6 +116,9 @@ class DecisionConfig:
     # probability times exp(-torque_naming × how much of the residual it leaves unexplained),
     # within the classifier's total for the faults; 0: the classifier alone names
     torque_naming: float = 0.0
+    # ... for this long after the trigger (seconds; the residual reads the loss while the
+    # vehicle still flies as the model was fitted, before it tumbles); None: the whole horizon
+    torque_naming_s: float | None = None
 
     def thrust_drop(self) -> ThrustDrop:
         """The thrust drop's settings (:mod:`fdid.thrust`)."""
@@ -172,6 +175,10 @@ class Decider:
         tn = cfg.torque_naming
         if isinstance(tn, bool) or not isinstance(tn, int | float) or not 0 <= tn < math.inf:
             raise ValueError("torque_naming must be a number ≥ 0")
+        ts = cfg.torque_naming_s
+        if ts is not None and (isinstance(ts, bool) or not isinstance(ts, int | float)
+                               or not 0 <= ts < math.inf):  # fmt: skip
+            raise ValueError("torque_naming_s must be a number ≥ 0, or null: the whole horizon")
         # each class's residual direction (fdid.torque.class_directions), for torque_naming
         self._torque_dirs = None
         if torque_directions is not None and tn > 0 and self._none is not None:
@@ -343,7 +350,10 @@ class Decider:
             self._probs.append(p)
         if self._probs and (within or not self._alerted):
             mean = np.mean(self._probs, axis=0)
-            if self._torque_dirs is not None and self._torque_r is not None:
+            t_ok = cfg.torque_naming_s is None or (
+                time_usec - self._trigger_usec <= cfg.torque_naming_s * 1e6
+            )
+            if self._torque_dirs is not None and self._torque_r is not None and t_ok:
                 mean = weigh_faults(
                     mean, self._torque_r, self._torque_dirs, cfg.torque_naming, self._none
                 )

@@ -275,6 +275,8 @@ def test_the_decision_names_with_the_residual_when_asked():
     assert first_fault(0.05) == (1,)
     with pytest.raises(ValueError, match="torque_naming"):
         Decider(1.0, DEFAULT_CLASSES, DecisionConfig(torque_naming=-1.0))
+    with pytest.raises(ValueError, match="torque_naming_s"):
+        Decider(1.0, DEFAULT_CLASSES, DecisionConfig(torque_naming_s=-0.1))
 
 
 def test_the_observer_gives_the_residual_it_read():
@@ -286,3 +288,33 @@ def test_the_observer_gives_the_residual_it_read():
     score, motor, share, r = obs.reading()
     assert (score, motor, share) == obs.read()
     np.testing.assert_allclose(r, obs.residual)
+
+
+@pytest.mark.parametrize(("naming_s", "revised"), [(None, True), (0.2, True), (0.05, False)])
+def test_the_residual_weighs_the_naming_only_within_torque_naming_s(naming_s, revised):
+    """The classifier names M1+2 at the trigger; motor 1's residual comes 100 ms later: it
+    revises the name to M1 within ``torque_naming_s`` of the trigger, not after."""
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.decision import Decider, DecisionConfig
+    from fdid.torque import class_directions
+
+    names = [c.name for c in DEFAULT_CLASSES]
+    d = class_directions(_pattern_model(), [c.motors for c in DEFAULT_CLASSES])
+    p = np.full(len(names), 0.005)
+    p[names.index("M1+2")], p[names.index("M1")] = 0.6, 0.3
+    p[names.index("none")] = 1.0 - p.sum() + p[names.index("none")]
+    loss = np.log(p)
+    r1 = tuple(0.3 * d[names.index("M1")])
+    cfg = DecisionConfig(torque_naming=0.05, torque_naming_s=naming_s, min_confidence=0.5,
+                         revise_confidence=0.5)  # fmt: skip
+    dec = Decider(1e9, DEFAULT_CLASSES, cfg, fault_threshold=1.0, torque_threshold=1e9,
+                  torque_directions=d)  # fmt: skip
+    named = []
+    for i in range(20):
+        logp = _none_logp() if i < 10 else loss
+        reading = (0, 0, 0, None if i < 15 else r1)  # the residual from 100 ms after the trigger
+        for e in dec.step(i * 20_000, 0.0, lambda lp=logp: lp, torque=lambda x=reading: x):
+            if e.event == "fault":
+                named.append(e.motors)
+    assert named[0] == (1, 2)
+    assert (named[-1] == (1,)) is revised
