@@ -44,5 +44,7 @@ decision:
   # the torque trigger (fdid torque, after the gate) on 2 of 2 windows (learning_experiments §39)
   torque_debounce_n: 2
   torque_debounce_m: 2
-  # the torque's residual weighs the fault classes when they name (learning_experiments §40)
+  # the torque's residual weighs the fault classes when they name, for 0.3 s after the
+  # trigger (learning_experiments §40)
   torque_naming: 0.03
+  torque_naming_s: 0.3
