@@ -245,11 +245,10 @@ def test_the_residual_reweighs_the_faults_and_leaves_none_alone():
     np.testing.assert_allclose(weigh_faults(p, np.zeros(3), d, 0.05, none), p)  # no residual
 
 
-def test_the_decision_names_with_the_residual_when_asked():
-    """The classifier leans to M1+2 over M1 on every window after a trigger; the torque's
-    residual is motor 1's: with torque_naming the alert names M1, without it M1+2."""
+def _leaning_to_the_pair():
+    """The classes' directions, log-probabilities leaning to M1+2 (0.6) over M1 (0.3), and the
+    residual a loss of motor 1 leaves."""
     from fdid.classes import DEFAULT_CLASSES
-    from fdid.decision import Decider, DecisionConfig
     from fdid.torque import class_directions
 
     names = [c.name for c in DEFAULT_CLASSES]
@@ -257,8 +256,17 @@ def test_the_decision_names_with_the_residual_when_asked():
     p = np.full(len(names), 0.005)
     p[names.index("M1+2")], p[names.index("M1")] = 0.6, 0.3
     p[names.index("none")] = 1.0 - p.sum() + p[names.index("none")]
-    loss = np.log(p)
-    r = tuple(0.3 * d[names.index("M1")])
+    return d, np.log(p), tuple(0.3 * d[names.index("M1")])
+
+
+def test_the_decision_names_with_the_residual_when_asked():
+    """The classifier leans to M1+2 over M1 on every window after a trigger; the torque's
+    residual is motor 1's: with torque_naming the alert names M1, without it M1+2."""
+    from fdid.classes import DEFAULT_CLASSES
+    from fdid.decision import Decider, DecisionConfig
+
+    d, loss, motor1 = _leaning_to_the_pair()
+    r = motor1
 
     def first_fault(weight):
         cfg = DecisionConfig(torque_naming=weight, min_confidence=0.5)
@@ -296,15 +304,9 @@ def test_the_residual_weighs_the_naming_only_within_torque_naming_s(naming_s, re
     revises the name to M1 within ``torque_naming_s`` of the trigger, not after."""
     from fdid.classes import DEFAULT_CLASSES
     from fdid.decision import Decider, DecisionConfig
-    from fdid.torque import class_directions
 
-    names = [c.name for c in DEFAULT_CLASSES]
-    d = class_directions(_pattern_model(), [c.motors for c in DEFAULT_CLASSES])
-    p = np.full(len(names), 0.005)
-    p[names.index("M1+2")], p[names.index("M1")] = 0.6, 0.3
-    p[names.index("none")] = 1.0 - p.sum() + p[names.index("none")]
-    loss = np.log(p)
-    r1 = tuple(0.3 * d[names.index("M1")])
+    d, loss, motor1 = _leaning_to_the_pair()
+    r1 = motor1
     cfg = DecisionConfig(torque_naming=0.05, torque_naming_s=naming_s, min_confidence=0.5,
                          revise_confidence=0.5)  # fmt: skip
     dec = Decider(1e9, DEFAULT_CLASSES, cfg, fault_threshold=1.0, torque_threshold=1e9,
