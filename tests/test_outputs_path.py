@@ -252,7 +252,7 @@ def test_a_bin_log_with_rcou_replays_on_the_outputs_path(tiny_models: Path, tmp_
     assert replay.service.pipeline.stats["outputs_windows"] > 100
 
 
-def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(tiny_models):
+def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(tiny_models, caplog):
     """The simulated autopilot streams SERVO_OUTPUT_RAW at its own default (2 Hz, as
     ArduPilot's RC_CHAN group); the daemon asks for the model's rate over UDP, gets it, and
     the outputs bundle decides."""
@@ -260,6 +260,8 @@ def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(ti
     import sys
     import threading
     import time
+
+    caplog.set_level(logging.INFO, logger="fdid.daemon.service")
 
     from fdid.daemon.cli_run import load_pipeline
     from fdid.daemon.link import Link
@@ -299,6 +301,7 @@ def test_live_the_daemon_asks_for_the_outputs_and_the_outputs_path_takes_over(ti
     assert svc.motor_feed.rate_hz > 90
     # read at the windows' pace (fdid.daemon.pacer), with nothing lost to it
     assert svc.pacer is not None and svc.pacer.counts["slept"] > 0
+    assert any(r.getMessage().startswith("reads paced to the windows") for r in caplog.records)
     assert svc.scanner.stats.bad_total() == 0 and svc.counts["outputs_rejected"] == 0
     said = [
         e.detail["outputs"]["status"] for e in svc.events if e.detail.get("status") == "outputs"

@@ -1183,3 +1183,10 @@ class Service:
             both("calm"),
             {k: v for k, v in self.bad_counts().items() if v} or "none",
         )
+        if self.pacer is not None and self.pacer.counts["windows"]:
+            pc = self.pacer.counts  # fdid.daemon.pacer: how the live loop woke
+            log.info(
+                "reads paced to the windows: %d windows, %d slept towards, %d woke too early, "
+                "%d waited for (probes)",
+                pc["windows"], pc["slept"], pc["missed"], pc["probes"],
+            )  # fmt: skip
