@@ -23,7 +23,13 @@ from fdid.gate import GATE_FEATURES, N_FEATURES, calm, gate_features
 from fdid.hover import HoverConfig
 from fdid.scoring import Mahalanobis
 from fdid.thrust import WindowDrop
-from fdid.torque import TorqueModel, at_windows, class_directions, residual_series
+from fdid.torque import (
+    TorqueModel,
+    at_windows,
+    class_directions,
+    read_series,
+    residual_series,
+)
 from fdid.trim import STATISTICS as TRIM_STATISTICS
 from fdid.trim import new_rows, trim_series
 from fdid.windows import Normaliser, channel_indices, command_columns, reads_hover
@@ -98,13 +104,8 @@ class Bundle:
             return z, z.astype(np.int64), z, np.zeros((n, 3))
         inputs = (samples.values[:, 0:3], samples.values[:, 3:6], samples.outputs)
         r, off = residual_series(self.torque, *inputs, samples.time_usec)
-        score, motor, share = self.torque.read(r)
-        score[off], motor[off], share[off] = 0.0, 0, 0.0
-        r[off] = 0.0
-        t = samples.time_usec
-        out = [at_windows(t, v, window_end_usec) for v in (score, motor, share)]
-        cols = [at_windows(t, r[:, i], window_end_usec) for i in range(3)]
-        return out[0], out[1], out[2], np.column_stack(cols).reshape(n, 3)
+        series = (*read_series(self.torque, r, off), r)
+        return tuple(at_windows(samples.time_usec, v, window_end_usec) for v in series)  # type: ignore[return-value]
 
     @property
     def trim_columns(self) -> list[int]:

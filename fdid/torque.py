@@ -277,7 +277,13 @@ def torque_series(
     them sample by sample: restarted where ``time_usec``, if given, breaks the stretch and after
     a sample with a missing command (skipped: its score is 0); 0 while warming up and while the
     commands are held (:data:`HELD_MAX`)."""
-    r, off = residual_series(m, accel, gyro, cmd, time_usec)
+    return read_series(m, *residual_series(m, accel, gyro, cmd, time_usec))
+
+
+def read_series(
+    m: TorqueModel, r: np.ndarray, off: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`TorqueModel.read` over a :func:`residual_series`, 0 where it reads nothing."""
     score, motor, share = m.read(r)
     score[off], motor[off], share[off] = 0.0, 0, 0.0
     return score, motor, share
@@ -290,8 +296,9 @@ def residual_series(
     cmd: np.ndarray,
     time_usec: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(M, 3) the whitened, low-passed residual after each sample and (M,) where it reads
-    nothing (warming up, commands held or missing), restarted as :func:`torque_series` says."""
+    """(M, 3) the whitened, low-passed residual after each sample (zeros where it reads
+    nothing) and (M,) where it reads nothing (warming up, commands held or missing), restarted
+    as :func:`torque_series` says."""
     cmd = np.asarray(cmd, np.float64)
     n = len(accel)
     seg = np.zeros(n, np.int64) if time_usec is None else stretches(time_usec, m.rate_hz)
@@ -314,6 +321,7 @@ def residual_series(
         cs = np.cumsum(rep)
         held = cs - np.concatenate([np.zeros(HELD_WINDOW, np.int64), cs[:-HELD_WINDOW]])[: len(cs)]
         off[s0:s1] |= held > HELD_MAX
+    r[off] = 0.0
     return r, off
 
 
@@ -324,12 +332,12 @@ def _runs(seg: np.ndarray) -> list[tuple[int, int]]:
 
 
 def at_windows(time_usec: np.ndarray, series: np.ndarray, window_end_usec: np.ndarray):
-    """The value each window reads: the series after the first sample at or past its end (the
-    sample that completes the grid row the window ends on, as the daemon's resampler has it);
-    0 for a window past the last sample."""
+    """The value each window reads: the (M, ...) series after the first sample at or past its end
+    (the sample that completes the grid row the window ends on, as the daemon's resampler has
+    it); 0 for a window past the last sample."""
     i = np.searchsorted(time_usec, window_end_usec, side="left")
     ok = i < len(time_usec)
-    out = np.zeros(len(window_end_usec), series.dtype)
+    out = np.zeros((len(window_end_usec), *series.shape[1:]), series.dtype)
     out[ok] = series[i[ok]]
     return out
 
@@ -459,13 +467,16 @@ class TorqueObserver:
     def reading(self) -> tuple[float, int, float, tuple[float, float, float] | None]:
         """:meth:`read` and the residual it read (None while it reads nothing)."""
         score, motor, share = self.read()
-        off = self._n <= self._warmup or self._held_n > HELD_MAX
-        return score, motor, share, None if off else (self._r[0], self._r[1], self._r[2])
+        return score, motor, share, None if self._off() else (self._r[0], self._r[1], self._r[2])
+
+    def _off(self) -> bool:
+        """Reading nothing: warming up, or the commands held (slower than the IMU)."""
+        return self._n <= self._warmup or self._held_n > HELD_MAX
 
     def read(self) -> tuple[float, int, float]:
         """The score, its motor (0: none) and the share it explains, after the latest sample
         (0, 0, 0 while warming up)."""
-        if self._n <= self._warmup or self._held_n > HELD_MAX:
+        if self._off():
             return 0.0, 0, 0.0
         r0, r1, r2 = self._r  # as TorqueModel.read, in plain floats (a few µs a window)
         rr = max(r0 * r0 + r1 * r1 + r2 * r2, 1e-300)

@@ -75,8 +75,7 @@ def test_streaming_matches_batch(gaps):
         got.append(obs.read())
         resid.append(obs.reading()[3] or (0.0, 0.0, 0.0))
     s4, k4, e4 = s[3::4], k[3::4], e[3::4]
-    r, off = residual_series(m, accel, gyro, cmd, t)  # the residual the naming weighs with
-    r[off] = 0.0
+    r, _ = residual_series(m, accel, gyro, cmd, t)  # the residual the naming weighs with
     np.testing.assert_allclose(resid, r[3::4], atol=1e-9)
     np.testing.assert_allclose([g[0] for g in got], s4, atol=1e-9)
     assert [g[1] for g in got] == k4.tolist()

@@ -49,8 +49,7 @@ def best_sets(m: TorqueModel, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
 
 def _one(args: tuple[TorqueModel, FlightData, list[float]]) -> dict:
     m, f, at = args
-    r, off = residual_series(m, f.values[:, 0:3], f.values[:, 3:6], f.outputs, f.time_usec)
-    r[off] = 0.0
+    r, _ = residual_series(m, f.values[:, 0:3], f.values[:, 3:6], f.outputs, f.time_usec)
     k, fitv, share = best_sets(m, r)
     normal = airborne_samples(f)
     out = {"name": f"{f.campaign}/{f.name}", "peak_fit": float(fitv[normal].max(initial=0.0))}
